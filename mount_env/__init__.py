@@ -1,0 +1,36 @@
+"""mount-env: engine-mount design as a Gymnasium environment and an optimisation benchmark."""
+
+from .design import PAPER_DESIGNS, PAPER_SPACE, DesignSpace
+from .engine import PAPER_ENGINE, EngineSpec, derived_masses
+from .response import (
+    Evaluation,
+    RK45Result,
+    SteadyStateResponse,
+    evaluate,
+    mount_peaks,
+    natural_frequencies,
+    peak_displacement,
+    simulate_rk45,
+    steady_state,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "PAPER_DESIGNS",
+    "PAPER_ENGINE",
+    "PAPER_SPACE",
+    "DesignSpace",
+    "EngineSpec",
+    "Evaluation",
+    "RK45Result",
+    "SteadyStateResponse",
+    "__version__",
+    "derived_masses",
+    "evaluate",
+    "mount_peaks",
+    "natural_frequencies",
+    "peak_displacement",
+    "simulate_rk45",
+    "steady_state",
+]
