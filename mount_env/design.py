@@ -104,7 +104,11 @@ class DesignSpace:
         """v = lo + (a + 1)(hi − lo)/2 for one normalised design (d,) or a batch (B, d)."""
         a = check_designs(a, self.dim, name="a")
         lo, hi = self.lower_array, self.upper_array
-        return lo + (a + 1.0) * (hi - lo) / 2.0
+        # The convex form hits the bounds exactly at a = ±1, and the clip only absorbs rounding
+        # for a inside the box; a outside it maps linearly outside the bounds.
+        v = ((1.0 - a) * lo + (1.0 + a) * hi) / 2.0
+        inside = np.abs(a) <= 1.0
+        return np.where(inside, np.clip(v, lo, hi), v)
 
     def to_normalized(self, v: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`to_physical`."""

@@ -7,12 +7,16 @@ literal in the physics, so that users can change it with :func:`dataclasses.repl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from functools import cached_property
+from typing import TypeVar
 
 import numpy as np
 
-__all__ = ["PAPER_ENGINE", "EngineSpec", "derived_masses"]
+__all__ = ["PAPER_ENGINE", "EngineSpec", "cached", "derived_masses"]
+
+_T = TypeVar("_T")
 
 
 def _positive(name: str, value: float) -> None:
@@ -172,6 +176,18 @@ class EngineSpec:
     def as_dict(self) -> dict[str, object]:
         """Plain-Python view of every field, for JSON records."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def cached(engine: EngineSpec, key: str, build: Callable[[EngineSpec], _T]) -> _T:
+    """Arrays derived from an engine, computed once and kept on the immutable spec itself.
+
+    Hashing a whole EngineSpec for an lru_cache costs microseconds on every call; the instance's
+    own ``__dict__`` costs nothing, and a spec made by ``dataclasses.replace`` starts empty.
+    """
+    store = engine.__dict__.setdefault("_derived", {})
+    if key not in store:
+        store[key] = build(engine)
+    return store[key]
 
 
 def derived_masses(

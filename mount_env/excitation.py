@@ -6,11 +6,9 @@ coefficients by FFT, and the RK45 reference integrates it directly, so the two s
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
-from .engine import EngineSpec
+from .engine import EngineSpec, cached
 
 __all__ = [
     "MAX_ORDER",
@@ -96,7 +94,6 @@ def generalized_force(
     return train + balance
 
 
-@lru_cache(maxsize=64)
 def _harmonic_basis(engine: EngineSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """FFT of the lead-independent force and of each throw's balance force at leads 0 and 90 deg.
 
@@ -128,14 +125,20 @@ def _harmonic_basis(engine: EngineSpec) -> tuple[np.ndarray, np.ndarray, np.ndar
 def force_harmonics(lead_angles_deg: np.ndarray, engine: EngineSpec) -> np.ndarray:
     """Complex harmonics F_k, k = 1..MAX_ORDER, of f(t) = Re Σ F_k e^{ikωt}: shape (..., K, 6)."""
     lead = _lead_angles(lead_angles_deg, engine)
-    _, base, cos_part, sin_part = _harmonic_basis(engine)
-    return (
-        base
-        + np.einsum("...j,jkc->...kc", np.cos(lead), cos_part)
-        + np.einsum("...j,jkc->...kc", np.sin(lead), sin_part)
-    )
+    base, parts = cached(engine, "force_harmonics", _force_parts)
+    # einsum's own loops rather than a BLAS product: a design's harmonics then do not depend, to
+    # the last bit, on the batch it is evaluated in.
+    trig = np.concatenate([np.cos(lead), np.sin(lead)], axis=-1)  # (..., 2 n_cyl)
+    return base + np.einsum("...j,jkc->...kc", trig, parts)
+
+
+def _force_parts(engine: EngineSpec) -> tuple[np.ndarray, np.ndarray]:
+    _, base, cos_part, sin_part = cached(engine, "harmonic_basis", _harmonic_basis)
+    parts = np.concatenate([cos_part, sin_part])  # (2 n_cyl, K, 6)
+    parts.setflags(write=False)
+    return base, parts
 
 
 def force_mean(engine: EngineSpec) -> np.ndarray:
     """Mean of f(t) over a revolution (zero for the paper engine); the harmonic model drops it."""
-    return _harmonic_basis(engine)[0]
+    return cached(engine, "harmonic_basis", _harmonic_basis)[0]

@@ -12,6 +12,7 @@ __all__ = [
     "assemble_stiffness",
     "kinematic_maps",
     "local_stiffness",
+    "mount_matrices",
     "rotation_matrices",
     "skew",
 ]
@@ -20,54 +21,75 @@ __all__ = [
 def rotation_matrices(angles_deg: np.ndarray) -> np.ndarray:
     """R = Rz(θz) Ry(θy) Rx(θx) for angles (..., 3); the columns are the mount's local axes."""
     a = np.deg2rad(np.asarray(angles_deg, dtype=float))
-    cx, cy, cz = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
-    sx, sy, sz = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
-    rot = np.empty((*a.shape[:-1], 3, 3))
-    rot[..., 0, 0] = cz * cy
-    rot[..., 0, 1] = cz * sy * sx - sz * cx
-    rot[..., 0, 2] = cz * sy * cx + sz * sx
-    rot[..., 1, 0] = sz * cy
-    rot[..., 1, 1] = sz * sy * sx + cz * cx
-    rot[..., 1, 2] = sz * sy * cx - cz * sx
-    rot[..., 2, 0] = -sy
-    rot[..., 2, 1] = cy * sx
-    rot[..., 2, 2] = cy * cx
-    return rot
+    c, s = np.cos(a), np.sin(a)
+    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
+    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
+    sy_sx, sy_cx = sy * sx, sy * cx
+    rows = (
+        cz * cy,
+        cz * sy_sx - sz * cx,
+        cz * sy_cx + sz * sx,
+        sz * cy,
+        sz * sy_sx + cz * cx,
+        sz * sy_cx - cz * sx,
+        -sy,
+        cy * sx,
+        cy * cx,
+    )
+    return np.stack(rows, axis=-1).reshape(*a.shape[:-1], 3, 3)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]× such that [v]× w = v × w, for v of shape (..., 3)."""
     v = np.asarray(v, dtype=float)
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    zero = np.zeros_like(x)
+    return np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(*v.shape, 3)
+
+
+def _maps_from_skew(s: np.ndarray) -> np.ndarray:
+    t = np.empty((*s.shape[:-1], 6))
+    t[..., :3] = np.eye(3)
+    t[..., 3:] = -s
+    return t
 
 
 def kinematic_maps(positions_m: np.ndarray) -> np.ndarray:
     """T_i = [I3 | −[r_i]×], shape (..., n_mounts, 3, 6), so that d_i = u + θ × r_i = T_i q."""
-    r = np.asarray(positions_m, dtype=float)
-    t = np.zeros((*r.shape[:-1], 3, 6))
-    t[..., :, :3] = np.eye(3)
-    t[..., :, 3:] = -skew(r)
-    return t
+    return _maps_from_skew(skew(positions_m))
 
 
 def local_stiffness(angles_deg: np.ndarray, stiffness_n_m: np.ndarray) -> np.ndarray:
     """K_i = R_i diag(k) R_iᵀ in the body frame, shape (..., n_mounts, 3, 3)."""
     rot = rotation_matrices(angles_deg)
-    k = np.asarray(stiffness_n_m, dtype=float)
-    local = np.einsum("...ia,a,...ja->...ij", rot, k, rot)
-    return 0.5 * (local + np.swapaxes(local, -1, -2))
+    return np.matmul(rot * np.asarray(stiffness_n_m, dtype=float), np.swapaxes(rot, -1, -2))
+
+
+def _assemble(s: np.ndarray, k_local: np.ndarray) -> np.ndarray:
+    ks = np.matmul(k_local, s)
+    total = np.empty((*s.shape[:-3], 6, 6))
+    total[..., :3, :3] = k_local.sum(axis=-3)
+    total[..., :3, 3:] = -ks.sum(axis=-3)
+    total[..., 3:, :3] = np.matmul(s, k_local).sum(axis=-3)
+    total[..., 3:, 3:] = -np.matmul(s, ks).sum(axis=-3)
+    # Rounding leaves the products a few ulps from symmetric; symmetric solvers need it exact.
+    return 0.5 * (total + np.swapaxes(total, -1, -2))
 
 
 def assemble_stiffness(
     positions_m: np.ndarray, angles_deg: np.ndarray, stiffness_n_m: np.ndarray
 ) -> np.ndarray:
-    """K = Σ_i T_iᵀ K_i T_i, shape (..., 6, 6). Damping is β_d times this (C_i = β_d K_i)."""
-    t = kinematic_maps(positions_m)
-    k_local = local_stiffness(angles_deg, stiffness_n_m)
-    total = np.einsum("...mai,...mab,...mbj->...ij", t, k_local, t)
-    # Rounding leaves the einsum a few ulps from symmetric; symmetric solvers need it exact.
-    return 0.5 * (total + np.swapaxes(total, -1, -2))
+    """K = Σ_i T_iᵀ K_i T_i, shape (..., 6, 6). Damping is β_d times this (C_i = β_d K_i).
+
+    With T_i = [I | −S_i], S_i = [r_i]×, and Sᵀ = −S, the blocks are Σ K_i, −Σ K_i S_i,
+    Σ S_i K_i and −Σ S_i K_i S_i; products of 3 × 3 blocks are cheaper than the 6 × 6 form.
+    """
+    return _assemble(skew(positions_m), local_stiffness(angles_deg, stiffness_n_m))
+
+
+def mount_matrices(
+    positions_m: np.ndarray, angles_deg: np.ndarray, stiffness_n_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K, T) together, sharing the skew matrices: what every solver needs."""
+    s = skew(positions_m)
+    return _assemble(s, local_stiffness(angles_deg, stiffness_n_m)), _maps_from_skew(s)

@@ -6,7 +6,9 @@ equation of motion, built from the same force function and mount matrices, and e
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -14,7 +16,7 @@ from scipy.integrate import solve_ivp
 from .design import check_designs, split_design
 from .engine import PAPER_ENGINE, EngineSpec
 from .excitation import MAX_ORDER, force_harmonics, force_mean, generalized_force
-from .mounts import assemble_stiffness, kinematic_maps
+from .mounts import mount_matrices
 
 __all__ = [
     "Evaluation",
@@ -31,8 +33,6 @@ __all__ = [
 ORDERS = np.arange(1, MAX_ORDER + 1)
 _GRID = 64
 """Samples per revolution of the coarse peak grid; ‖d‖² has order ≤ 2·MAX_ORDER = 12."""
-_CANDIDATES = 12
-"""Grid maxima refined by Newton's method: ‖d‖² of order 12 has at most 12 local maxima."""
 _NEWTON_STEPS = 8
 
 
@@ -54,8 +54,8 @@ def _as_batch(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, bool
 def _system(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stiffness K (B, 6, 6), kinematic maps T (B, n_m, 3, 6) and lead angles (B, n_cyl)."""
     positions, angles, lead = split_design(designs, engine.n_cylinders)
-    stiffness = assemble_stiffness(positions, angles, engine.mount_stiffness_n_m)
-    return stiffness, kinematic_maps(positions), lead
+    stiffness, maps = mount_matrices(positions, angles, engine.mount_stiffness_n_m)
+    return stiffness, maps, lead
 
 
 def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: EngineSpec) -> np.ndarray:
@@ -74,39 +74,141 @@ def _mount_harmonics(q_harmonics: np.ndarray, maps: np.ndarray) -> np.ndarray:
     return np.einsum("bmcj,bkj->bmkc", maps, q_harmonics)
 
 
+def _orbit_coefficient_maps(n_orders: int) -> tuple[np.ndarray, np.ndarray]:
+    """Selection matrices that turn the products of harmonics into the harmonics of ‖d‖².
+
+    With d(τ) = Re Σ_k H_k e^{ikτ}, ‖d‖² = Re Σ_{m=0}^{2K} G_m e^{imτ} where
+    G_m = ½ Σ_{k+l=m} H_k·H_l + Σ_{k−l=m} H_k·H̄_l (m ≥ 1) and G_0 = ½ Σ_k |H_k|².
+    """
+    k = np.arange(1, n_orders + 1)
+    m = np.arange(2 * n_orders + 1)
+    total = (k[:, None] + k[None, :]).reshape(-1)
+    difference = (k[:, None] - k[None, :]).reshape(-1)
+    sums = 0.5 * (total[:, None] == m[None, :])
+    differences = (difference[:, None] == m[None, :]) * np.where(m == 0, 0.5, 1.0)
+    return sums, differences
+
+
+def orbit_coefficients(harmonics: np.ndarray) -> np.ndarray:
+    """Harmonics G_0 … G_2K of ‖d(τ)‖² for d(τ) = Re Σ_k H_k e^{ikτ}; harmonics (..., K, 3)."""
+    n_orders = harmonics.shape[-2]
+    sums, differences = _orbit_coefficient_maps(n_orders)
+    products = np.matmul(harmonics, np.swapaxes(harmonics, -1, -2))  # Σ_c H_kc H_lc
+    cross = np.matmul(harmonics, np.swapaxes(harmonics.conj(), -1, -2))  # Σ_c H_kc H̄_lc
+    flat = (*harmonics.shape[:-2], n_orders * n_orders)
+    return products.reshape(flat) @ sums + cross.reshape(flat) @ differences
+
+
 def _orbit_peaks(harmonics: np.ndarray) -> np.ndarray:
     """max over a period of ‖Re Σ_k H_k e^{ikτ}‖ for harmonics (..., K, 3) of orders 1..K.
 
-    A 64-point grid brackets every local maximum of ‖d‖²; Newton's method on τ then polishes
-    each grid maximum. Every value taken is ‖d‖ at a real instant, so the result never exceeds the
-    true peak, and it is at least the grid's maximum.
+    ‖d‖² is a trigonometric polynomial of order 2K. A 64-point grid brackets its local maxima and
+    Newton's method on τ polishes each of them. Every value taken is ‖d‖ at a real instant, so the
+    result never exceeds the true peak, and it is at least the grid's maximum.
     """
-    k = np.arange(1, harmonics.shape[-2] + 1)
+    return _orbit_peaks_numpy(orbit_coefficients(harmonics))
+
+
+def _grid_candidates(coefficients: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """‖d‖² on the grid, and which grid points can still hold the peak after polishing.
+
+    A grid local maximum n brackets a true local maximum within ±h. Within ±h, ‖d‖² can rise
+    above g_n by at most |g'_n| h + ½ h² Σ m²|G_m|, so points that cannot reach the grid's maximum
+    that way are dropped. Both backends use this same rule, so they polish the same points.
+    """
+    m = np.arange(coefficients.shape[-1])
     step = 2.0 * np.pi / _GRID
-    tau = step * np.arange(_GRID)
-    basis = np.exp(1j * np.outer(k, tau))  # (K, N)
-    samples = np.einsum("...kc,kn->...nc", harmonics, basis).real
-    g = np.einsum("...nc,...nc->...n", samples, samples)
+    basis = np.exp(1j * np.outer(m, step * np.arange(_GRID)))  # (2K+1, N)
+    g = (coefficients @ basis).real
+    slope = ((coefficients * (1j * m)) @ basis).real
+    curvature = (np.abs(coefficients) * m**2.0).sum(axis=-1, keepdims=True)
     local_max = (g >= np.roll(g, 1, axis=-1)) & (g >= np.roll(g, -1, axis=-1))
-    ranked = np.where(local_max, g, -1.0)
-    n_cand = min(_CANDIDATES, _GRID)
-    index = np.argpartition(-ranked, n_cand - 1, axis=-1)[..., :n_cand]
-    t = step * index.astype(float)  # (..., C)
-    ik = 1j * k
+    reach = g + np.abs(slope) * step + 0.5 * curvature * step**2
+    return g, local_max & (reach >= g.max(axis=-1, keepdims=True))
+
+
+def _orbit_peaks_numpy(coefficients: np.ndarray) -> np.ndarray:
+    m = np.arange(coefficients.shape[-1])
+    step = 2.0 * np.pi / _GRID
+    g, candidates = _grid_candidates(coefficients)
+    n_cand = max(1, int(candidates.sum(axis=-1).max(initial=0)))
+    index = np.argsort(~candidates, axis=-1, kind="stable")[..., :n_cand]
+    usable = np.take_along_axis(candidates, index, axis=-1)
+    start = step * index.astype(float)  # (..., C)
+    offset = np.zeros_like(start)
+    # Columns: ‖d‖², its first and second τ-derivatives, as linear maps of e^{imτ}.
+    columns = np.stack([coefficients, coefficients * (1j * m), coefficients * -(m**2.0)], axis=-1)
+    columns = columns[..., None, :, :]  # (..., 1, 2K+1, 3)
+
+    def derivatives(t: np.ndarray) -> np.ndarray:
+        z = np.exp(1j * t)[..., None]
+        phase = np.cumprod(np.broadcast_to(z, (*t.shape, m.size - 1)), axis=-1)
+        phase = np.concatenate([np.ones((*t.shape, 1)), phase], axis=-1)  # e^{imτ}, m = 0…2K
+        return np.matmul(phase[..., None, :], columns)[..., 0, :].real  # (..., C, 3)
+
     for _ in range(_NEWTON_STEPS):
-        phase = np.exp(1j * t[..., None] * k)  # (..., C, K)
-        d0 = np.einsum("...kc,...jk->...jc", harmonics, phase).real
-        d1 = np.einsum("...kc,...jk->...jc", harmonics * ik[:, None], phase).real
-        d2 = np.einsum("...kc,...jk->...jc", harmonics * (-(k**2))[:, None], phase).real
-        g1 = 2.0 * np.einsum("...c,...c->...", d0, d1)
-        g2 = 2.0 * (np.einsum("...c,...c->...", d1, d1) + np.einsum("...c,...c->...", d0, d2))
+        values = derivatives(start + offset)
+        g1, g2 = values[..., 1], values[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             newton = np.where(g2 < 0.0, -g1 / np.where(g2 < 0.0, g2, -1.0), np.sign(g1) * step)
-        t = t + np.clip(newton, -step, step)
-    phase = np.exp(1j * t[..., None] * k)
-    d0 = np.einsum("...kc,...jk->...jc", harmonics, phase).real
-    refined = np.einsum("...jc,...jc->...j", d0, d0).max(axis=-1)
+        offset = np.clip(offset + np.clip(newton, -step, step), -step, step)
+    refined = derivatives(start + offset)[..., 0]
+    refined = np.where(usable, refined, -np.inf).max(axis=-1)
     return np.sqrt(np.maximum(refined, g.max(axis=-1)))
+
+
+BACKENDS = ("auto", "numba", "numpy")
+
+
+@cache
+def _numba_available() -> bool:
+    try:
+        from . import _fast  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _resolve_backend(backend: str | None) -> str:
+    """``None`` reads $MOUNT_ENV_BACKEND (default "auto"); "auto" takes numba when it imports."""
+    name = os.environ.get("MOUNT_ENV_BACKEND", "auto") if backend is None else backend
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    if name == "auto":
+        return "numba" if _numba_available() else "numpy"
+    if name == "numba" and not _numba_available():
+        raise ValueError("backend='numba' needs the numba package, which does not import here")
+    return name
+
+
+def _peaks(
+    stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: EngineSpec, backend: str
+) -> np.ndarray:
+    """D_i for a batch, by the compiled kernel or by NumPy; the same algorithm either way."""
+    if backend == "numba":
+        from . import _fast
+
+        cos_table, sin_table = _fast_tables()
+        return _fast.mount_peaks_kernel(
+            stiffness,
+            force_harmonics(lead, engine),
+            engine.mass_matrix,
+            maps,
+            engine.speed_rad_s,
+            engine.mount_damping_s,
+            cos_table,
+            sin_table,
+            _NEWTON_STEPS,
+        )
+    q_harmonics = _harmonic_solution(stiffness, lead, engine)
+    return _orbit_peaks(_mount_harmonics(q_harmonics, maps))
+
+
+@cache
+def _fast_tables() -> tuple[np.ndarray, np.ndarray]:
+    m = np.arange(2 * MAX_ORDER + 1)
+    angles = np.outer(m, 2.0 * np.pi * np.arange(_GRID) / _GRID)
+    return np.cos(angles), np.sin(angles)
 
 
 @dataclass(frozen=True)
@@ -130,28 +232,52 @@ def _natural_frequencies(stiffness: np.ndarray, engine: EngineSpec) -> np.ndarra
 
 
 def evaluate(
-    designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE, *, with_frequencies: bool = True
+    designs: np.ndarray,
+    engine: EngineSpec = PAPER_ENGINE,
+    *,
+    with_frequencies: bool = True,
+    backend: str | None = None,
 ) -> Evaluation:
-    """Evaluate a batch (B, d) of physical designs in one vectorised pass."""
+    """Evaluate a batch (B, d) of physical designs in one vectorised pass.
+
+    ``backend`` is "numba" (the compiled kernel), "numpy", or "auto"/None (numba when it imports,
+    overridable with $MOUNT_ENV_BACKEND). Both give the same numbers to about 1e-13.
+    """
     batch, _ = _as_batch(designs, engine)
+    return _evaluate_batch(batch, engine, with_frequencies, _resolve_backend(backend))
+
+
+def _evaluate_batch(
+    batch: np.ndarray, engine: EngineSpec, with_frequencies: bool, backend: str
+) -> Evaluation:
     stiffness, maps, lead = _system(batch, engine)
-    q_harmonics = _harmonic_solution(stiffness, lead, engine)
-    peaks = _orbit_peaks(_mount_harmonics(q_harmonics, maps))
+    peaks = _peaks(stiffness, maps, lead, engine, backend)
+    if not np.all(np.isfinite(peaks)):
+        bad = int(np.argwhere(~np.isfinite(peaks).all(axis=-1))[0, 0])
+        raise ValueError(
+            f"design {bad} of the batch has a singular dynamic stiffness K − k²ω²M + ikωC at an "
+            "engine order (an undamped resonance on an excitation order); add damping "
+            "(mount_damping_s > 0) or move the mounts"
+        )
     frequencies = _natural_frequencies(stiffness, engine) if with_frequencies else None
     return Evaluation(peaks, peaks.max(axis=-1), frequencies)
 
 
-def mount_peaks(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> np.ndarray:
+def mount_peaks(
+    designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE, *, backend: str | None = None
+) -> np.ndarray:
     """Peak displacement D_i of each mount over one revolution, in metres: shape (..., n_mounts)."""
     batch, single = _as_batch(designs, engine)
-    peaks = evaluate(batch, engine, with_frequencies=False).mount_peaks_m
+    peaks = _evaluate_batch(batch, engine, False, _resolve_backend(backend)).mount_peaks_m
     return peaks[0] if single else peaks
 
 
-def peak_displacement(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> float | np.ndarray:
+def peak_displacement(
+    designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE, *, backend: str | None = None
+) -> float | np.ndarray:
     """D = max_i D_i in metres: a float for one design (d,), an array (B,) for a batch (B, d)."""
     batch, single = _as_batch(designs, engine)
-    peak = evaluate(batch, engine, with_frequencies=False).peak_m
+    peak = _evaluate_batch(batch, engine, False, _resolve_backend(backend)).peak_m
     return float(peak[0]) if single else peak
 
 
