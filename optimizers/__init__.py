@@ -1,0 +1,54 @@
+"""Black-box optimisers behind one interface and one budget.
+
+>>> import numpy as np, optimizers
+>>> result = optimizers.minimize("cmaes", lambda X: np.sum(X**2, axis=1), dim=3, budget=200, seed=1)
+>>> result.evaluations
+200
+
+Built-ins: ``aca``, ``aca-sym``, ``cmaes``, ``de``, ``random``, ``ppo``, ``sac``
+(see :func:`available`). Third parties register through the entry-point group
+``mount_env.optimizers`` or the :func:`register` decorator.
+"""
+
+from __future__ import annotations
+
+# Importing the built-in plugins registers them.
+from . import aca, cmaes, de, random_search, rl  # noqa: F401
+from .base import (
+    KINDS,
+    AskTellOptimizer,
+    BudgetedObjective,
+    BudgetExhausted,
+    Optimizer,
+    Option,
+    RunResult,
+)
+from .registry import (
+    ENTRY_POINT_GROUP,
+    Catalogue,
+    OptimizerInfo,
+    PluginError,
+    available,
+    get,
+    register,
+)
+from .runner import minimize, run
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "KINDS",
+    "AskTellOptimizer",
+    "BudgetExhausted",
+    "BudgetedObjective",
+    "Catalogue",
+    "Optimizer",
+    "OptimizerInfo",
+    "Option",
+    "PluginError",
+    "RunResult",
+    "available",
+    "get",
+    "minimize",
+    "register",
+    "run",
+]

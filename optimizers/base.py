@@ -1,0 +1,447 @@
+"""The pieces every optimiser shares: options, the ask/tell protocol, the budget and the result.
+
+The runner, not the plugin, owns the budget. A plugin only ever sees a :class:`BudgetedObjective`,
+which counts every row it evaluates, evaluates only the rows that still fit, and then raises
+:class:`BudgetExhausted`. So no plugin can spend more than its budget, whatever it does.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import numbers
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = [
+    "KINDS",
+    "AskTellOptimizer",
+    "BudgetExhausted",
+    "BudgetedObjective",
+    "Optimizer",
+    "Option",
+    "RunResult",
+]
+
+#: The kinds an optimiser may declare: population (batched ask/tell), sequential, rl.
+KINDS = ("population", "sequential", "rl")
+
+#: Points may stray this far outside [-1, 1] (round-off) before the budget wrapper rejects them.
+BOX_TOLERANCE = 1e-9
+
+
+class BudgetExhausted(Exception):
+    """Raised by the budget wrapper once the budget is spent; the runner catches it."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Options
+# ---------------------------------------------------------------------------------------------
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+@dataclass(frozen=True)
+class Option:
+    """One option an optimiser accepts: its default, its type and its allowed range.
+
+    ``kind`` is one of "int", "float", "str", "bool", "ints" (a sequence of positive integers,
+    e.g. hidden-layer sizes). ``check`` replaces the built-in validation for odd shapes; it takes
+    the value and returns the normalised value, or raises ValueError with a description of what
+    is allowed.
+    """
+
+    default: Any
+    doc: str = ""
+    kind: str = "float"
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[Any, ...] | None = None
+    none_ok: bool = False
+    check: Callable[[Any], Any] | None = None
+
+    def allowed(self) -> str:
+        """A human description of the allowed values, used in error messages."""
+        if self.choices is not None:
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        else:
+            noun = {
+                "int": "an integer",
+                "float": "a finite number",
+                "str": "a string",
+                "bool": "True or False",
+                "ints": "a sequence of positive integers",
+            }[self.kind]
+            if self.low is not None and self.high is not None:
+                lb = "(" if self.low_open else "["
+                rb = ")" if self.high_open else "]"
+                text = f"{noun} in {lb}{_fmt(self.low)}, {_fmt(self.high)}{rb}"
+            elif self.low is not None:
+                text = f"{noun} {'>' if self.low_open else '>='} {_fmt(self.low)}"
+            elif self.high is not None:
+                text = f"{noun} {'<' if self.high_open else '<='} {_fmt(self.high)}"
+            else:
+                text = noun
+        return text + (" or None" if self.none_ok else "")
+
+    def validate(self, value: Any) -> Any:
+        """Return the normalised value, or raise ValueError(what is allowed)."""
+        if value is None and self.none_ok:
+            return None
+        if self.check is not None:
+            return self.check(value)
+        bad = ValueError(self.allowed())
+        if self.kind == "int":
+            if not _is_int(value):
+                raise bad
+            value = int(value)
+        elif self.kind == "float":
+            if not _is_real(value) or not math.isfinite(float(value)):
+                raise bad
+            value = float(value)
+        elif self.kind == "str":
+            if not isinstance(value, str):
+                raise bad
+        elif self.kind == "bool":
+            if not isinstance(value, bool | np.bool_):
+                raise bad
+            value = bool(value)
+        elif self.kind == "ints":
+            if isinstance(value, str) or not isinstance(value, Sequence):
+                raise bad
+            if not all(_is_int(v) and v >= 1 for v in value):
+                raise bad
+            return tuple(int(v) for v in value)
+        else:  # pragma: no cover - a declaration error, caught by the registry tests
+            raise TypeError(f"unknown option kind {self.kind!r}")
+        if self.choices is not None and value not in self.choices:
+            raise bad
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            raise bad
+        if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
+            raise bad
+        return value
+
+
+def option_error(owner: str, name: str, value: Any, allowed: str) -> ValueError:
+    """The one wording of a bad option: who, which option, which value, what is allowed."""
+    return ValueError(f"{owner}: option {name!r}={value!r} is not allowed; expected {allowed}")
+
+
+# ---------------------------------------------------------------------------------------------
+# The budgeted objective
+# ---------------------------------------------------------------------------------------------
+
+
+class BudgetedObjective:
+    """A batched objective on [-1, 1]^dim that refuses to spend more than ``budget`` evaluations.
+
+    Called with an array (n, dim) it returns n values. A batch larger than what is left is cut:
+    the rows that fit are evaluated and recorded, then :class:`BudgetExhausted` is raised, and so
+    is every later call. Every evaluation is recorded in order, with the best so far.
+
+    ``evaluate(X, fn)`` does the same with another batch function ``fn``; the RL plugins use it to
+    run an environment step through the same counter. ``point_dtype`` (an environment's action
+    dtype) rounds the points before they are evaluated and recorded, so ``best_x`` is exactly the
+    action that was scored.
+    """
+
+    def __init__(
+        self,
+        fn: Callable[[np.ndarray], Any],
+        dim: int,
+        budget: int,
+        to_physical: Callable[[np.ndarray], np.ndarray] | None = None,
+        point_dtype: Any = None,
+    ) -> None:
+        self._fn = fn
+        self.dim = dim
+        self.budget = budget
+        self.to_physical = to_physical
+        self.point_dtype = point_dtype
+        self.evaluations = 0
+        self.stopped = False
+        self.failure: Exception | None = None
+        self.best_value = math.inf
+        self.best_x: np.ndarray | None = None
+        self._values: list[np.ndarray] = []
+
+    @property
+    def remaining(self) -> int:
+        return self.budget - self.evaluations
+
+    @property
+    def exhausted(self) -> bool:
+        return self.evaluations >= self.budget
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return self.evaluate(X, self._fn)
+
+    def _fail(self, exc: Exception) -> Exception:
+        # Kept so the runner re-raises it even if a library (scipy) wraps or swallows it.
+        self.failure = exc
+        return exc
+
+    def _check_points(self, X: Any) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.dim:
+            raise self._fail(
+                ValueError(f"points must have shape (n, {self.dim}), got an array {X.shape}")
+            )
+        if not np.all(np.isfinite(X)):
+            raise self._fail(ValueError("points must be finite, got NaN or infinity"))
+        if np.any(np.abs(X) > 1.0 + BOX_TOLERANCE):
+            raise self._fail(
+                ValueError(
+                    f"points must lie in [-1, 1]^{self.dim}, got |x| up to {np.abs(X).max()}"
+                )
+            )
+        X = np.clip(X, -1.0, 1.0)
+        if self.point_dtype is not None:  # record exactly the action the environment sees
+            X = X.astype(self.point_dtype).astype(float)
+        return X
+
+    def _check_values(self, values: Any, n: int) -> np.ndarray:
+        try:
+            values = np.asarray(values, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise self._fail(
+                ValueError(f"the objective must return {n} numbers, got {values!r}")
+            ) from exc
+        if values.shape != (n,):
+            raise self._fail(
+                ValueError(
+                    f"the objective must return an array of shape ({n},) for {n} points, "
+                    f"got shape {values.shape}"
+                )
+            )
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise self._fail(
+                ValueError(
+                    f"the objective returned a non-finite value ({values[i]}) for row {i}; "
+                    "values must be finite numbers"
+                )
+            )
+        return values
+
+    def evaluate(self, X: Any, fn: Callable[[np.ndarray], Any]) -> np.ndarray:
+        """Evaluate the rows of X that fit in the budget with ``fn``; stop the run after that."""
+        X = self._check_points(X)
+        n = X.shape[0]
+        if self.remaining <= 0:
+            self.stopped = True
+            raise BudgetExhausted(f"the budget of {self.budget} evaluations is spent")
+        if n == 0:
+            return np.empty(0)
+        fit = min(n, self.remaining)
+        rows = X[:fit]
+        # copies both ways: the objective can alter neither the record nor the optimiser's state
+        values = self._check_values(fn(rows.copy()), fit).copy()
+        self._record(rows, values)
+        if fit < n:
+            self.stopped = True
+            raise BudgetExhausted(
+                f"the budget of {self.budget} evaluations is spent "
+                f"({n - fit} of {n} points were not evaluated)"
+            )
+        return values.copy()
+
+    def _record(self, X: np.ndarray, values: np.ndarray) -> None:
+        self.evaluations += len(values)
+        self._values.append(values)
+        i = int(np.argmin(values))
+        if values[i] < self.best_value:
+            self.best_value = float(values[i])
+            self.best_x = X[i].copy()
+
+    @property
+    def values(self) -> np.ndarray:
+        """Every value evaluated so far, in order."""
+        return np.concatenate(self._values) if self._values else np.empty(0)
+
+    def history(self) -> np.ndarray:
+        """An (n, 3) array of (index, value, best so far) for every evaluation in order."""
+        v = self.values
+        return np.column_stack([np.arange(v.size, dtype=float), v, np.minimum.accumulate(v)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Optimisers
+# ---------------------------------------------------------------------------------------------
+
+
+class Optimizer(abc.ABC):
+    """An optimiser of a batched objective on [-1, 1]^dim, with declared, validated options.
+
+    Subclasses declare ``description`` (one line), ``kind`` (one of :data:`KINDS`) and
+    ``options`` (name -> :class:`Option`); ``name`` is set by :func:`optimizers.register`.
+    Every random draw comes from ``self.rng``, so one seed gives one result.
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    kind: ClassVar[str] = "population"
+    options: ClassVar[Mapping[str, Option]] = {}
+
+    def __init__(self, dim: int, budget: int, rng: np.random.Generator, **options: Any) -> None:
+        self.dim = dim
+        self.budget = budget
+        self.rng = rng
+        self.config = self.resolve_options(options, dim=dim, budget=budget)
+        self.extra: dict[str, Any] = {}
+
+    @classmethod
+    def resolve_options(cls, options: Mapping[str, Any], dim: int, budget: int) -> dict[str, Any]:
+        """Defaults updated by ``options``, each validated; unknown names are refused."""
+        owner = cls.name or cls.__name__
+        unknown = sorted(set(options) - set(cls.options))
+        if unknown:
+            accepted = ", ".join(sorted(cls.options)) or "none"
+            raise ValueError(
+                f"{owner}: unknown option(s) {', '.join(map(repr, unknown))}; "
+                f"accepted options: {accepted}"
+            )
+        resolved: dict[str, Any] = {}
+        for key, spec in cls.options.items():
+            value = options.get(key, spec.default)
+            try:
+                resolved[key] = spec.validate(value)
+            except ValueError as exc:
+                raise option_error(owner, key, value, str(exc)) from None
+        cls.check_options(resolved, dim=dim, budget=budget)
+        return resolved
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any], dim: int, budget: int) -> None:
+        """Cross-option constraints (raise ValueError via :func:`option_error`); none by default."""
+        del options, dim, budget
+
+    @abc.abstractmethod
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        """Minimise ``objective`` until its budget stops the run (or the method is done).
+
+        ``env`` is the Gymnasium environment when the run came from :func:`optimizers.run`;
+        only the RL plugins use it, everyone else sees the objective alone.
+        """
+
+
+class AskTellOptimizer(Optimizer):
+    """The ask/tell protocol (pycma's model): ask() proposes rows, tell() receives their values."""
+
+    #: An optimiser that asks for nothing this many times in a row is stuck; the run fails.
+    max_empty_asks: ClassVar[int] = 1000
+
+    @abc.abstractmethod
+    def ask(self) -> np.ndarray:
+        """The next batch of points, shape (n, dim), inside [-1, 1]^dim."""
+
+    @abc.abstractmethod
+    def tell(self, X: np.ndarray, values: np.ndarray) -> None:
+        """The values of the batch the last ask() returned, in the same order."""
+
+    def stop(self) -> bool:
+        """True when the method has nothing more to do (the budget aside)."""
+        return False
+
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        empty = 0
+        while not self.stop():
+            X = np.asarray(self.ask(), dtype=float)
+            values = objective(X)
+            empty = empty + 1 if len(values) == 0 else 0
+            if empty >= self.max_empty_asks:
+                raise RuntimeError(
+                    f"{self.name}: asked for no points {empty} times in a row; it is stuck"
+                )
+            self.tell(X, values)
+
+
+# ---------------------------------------------------------------------------------------------
+# The result
+# ---------------------------------------------------------------------------------------------
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Arrays, numpy scalars and tuples become lists and Python numbers, recursively."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    return obj
+
+
+@dataclass
+class RunResult:
+    """What one optimisation run produced.
+
+    ``history`` is an (evaluations, 3) array of (index, value, best so far), one row for every
+    evaluation in order. ``best_x`` is normalised; ``best_design`` is physical (None without a
+    design space). ``options`` are the resolved options, defaults included.
+    """
+
+    best_x: np.ndarray
+    best_design: np.ndarray | None
+    best_value: float
+    history: np.ndarray
+    evaluations: int
+    wall_time_s: float
+    seed: int
+    options: dict[str, Any]
+    optimizer: str
+    budget: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dict (arrays become lists)."""
+        return {
+            "optimizer": self.optimizer,
+            "best_x": to_jsonable(self.best_x),
+            "best_design": to_jsonable(self.best_design),
+            "best_value": float(self.best_value),
+            "history": to_jsonable(self.history),
+            "evaluations": int(self.evaluations),
+            "budget": int(self.budget),
+            "wall_time_s": float(self.wall_time_s),
+            "seed": int(self.seed),
+            "options": to_jsonable(self.options),
+            "extra": to_jsonable(self.extra),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunResult:
+        """The inverse of :meth:`to_dict` (arrays come back as numpy arrays)."""
+        design = data.get("best_design")
+        return cls(
+            best_x=np.asarray(data["best_x"], dtype=float),
+            best_design=None if design is None else np.asarray(design, dtype=float),
+            best_value=float(data["best_value"]),
+            history=np.asarray(data["history"], dtype=float).reshape(-1, 3),
+            evaluations=int(data["evaluations"]),
+            wall_time_s=float(data["wall_time_s"]),
+            seed=int(data["seed"]),
+            options=dict(data["options"]),
+            optimizer=str(data["optimizer"]),
+            budget=int(data["budget"]),
+            extra=dict(data.get("extra", {})),
+        )

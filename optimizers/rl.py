@@ -1,0 +1,187 @@
+"""Reinforcement learning as black-box search: stable-baselines3's PPO and SAC.
+
+The agent trains on the environment (or, for a plain objective, on a one-step environment whose
+action is the point and whose observation is constant) for budget − 1 steps; the last evaluation
+is the final deterministic policy's action. So the environment steps are exactly the budget, and
+the result is the best design seen in training, with the final policy reported in ``extra``.
+
+SB3 seeds Python's, numpy's and torch's global generators from its ``seed``; those states are
+saved and restored around the run, so a run leaves the caller's global random state as it was.
+stable-baselines3 (and torch) are imported only when an RL run starts.
+"""
+
+from __future__ import annotations
+
+import abc
+import random
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from .base import BudgetedObjective, Optimizer, Option
+from .registry import register
+from .runner import BudgetedEnv
+
+__all__ = ["PPO", "SAC", "OneStepEnv"]
+
+
+class OneStepEnv(gym.Env):
+    """A plain objective as an environment: one step per episode, reward = −value."""
+
+    def __init__(self, objective: BudgetedObjective) -> None:
+        self.objective = objective
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (objective.dim,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
+        super().reset(seed=seed)
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action: Any) -> Any:
+        value = float(self.objective(np.asarray(action, dtype=float).reshape(1, -1))[0])
+        return np.zeros(1, dtype=np.float32), -value, True, False, {"value": value}
+
+
+@contextmanager
+def _isolated_global_state() -> Iterator[None]:
+    """Save and restore the global RNGs SB3 seeds; one torch thread suits these tiny networks."""
+    import torch
+
+    # the legacy global state is exactly what SB3 touches, so it is what we save
+    saved = random.getstate(), np.random.get_state(), torch.get_rng_state()  # noqa: NPY002
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])  # noqa: NPY002
+        torch.set_rng_state(saved[2])
+        torch.set_num_threads(threads)
+
+
+_COMMON: dict[str, Option] = {
+    "learning_rate": Option(3e-4, "Adam learning rate", "float", low=0.0, low_open=True),
+    "net_arch": Option((32, 32), "hidden layer sizes of policy and value networks", "ints"),
+}
+
+
+class _StableBaselines(Optimizer):
+    """Train an SB3 agent for budget − 1 steps, then spend the last step on its final policy."""
+
+    kind = "rl"
+
+    @abc.abstractmethod
+    def _model(self, env: gym.Env, seed: int, train_steps: int) -> Any:
+        """The SB3 model, built on ``env`` with ``seed``."""
+
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class StopAfter(BaseCallback):
+            def __init__(self, steps: int) -> None:
+                super().__init__()
+                self.steps = steps
+
+            def _on_step(self) -> bool:
+                return self.num_timesteps < self.steps
+
+        train_env = BudgetedEnv(env, objective) if env is not None else OneStepEnv(objective)
+        train_steps = self.budget - 1
+        seed = int(self.rng.integers(2**31 - 1))
+        self.extra["training_steps"] = train_steps
+        with _isolated_global_state():
+            model = self._model(train_env, seed, train_steps)
+            if train_steps > 0:
+                model.learn(total_timesteps=train_steps, callback=StopAfter(train_steps))
+            obs, _ = train_env.reset()
+            action, _ = model.predict(obs, deterministic=True)
+        action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
+        self.extra["final_action"] = action[0].tolist()
+        self.extra["final_design"] = (
+            None
+            if objective.to_physical is None
+            else np.asarray(objective.to_physical(action), dtype=float)[0].tolist()
+        )
+        self.extra["final_value"] = float(objective(action)[0])
+
+
+@register("ppo")
+class PPO(_StableBaselines):
+    """stable-baselines3 PPO; n_steps and batch_size shrink to fit a small budget."""
+
+    description = "PPO (stable-baselines3) trained for the budget in environment steps"
+    options: ClassVar[dict[str, Option]] = {
+        **_COMMON,
+        "n_steps": Option(64, "environment steps per rollout", "int", low=2),
+        "batch_size": Option(32, "minibatch size", "int", low=2),
+        "n_epochs": Option(5, "optimisation epochs per rollout", "int", low=1),
+        "ent_coef": Option(0.0, "entropy bonus", "float", low=0.0),
+        "clip_range": Option(0.2, "PPO clipping", "float", low=0.0, low_open=True),
+    }
+
+    def _model(self, env: gym.Env, seed: int, train_steps: int) -> Any:
+        from stable_baselines3 import PPO as SB3PPO
+
+        c = self.config
+        n_steps, batch_size = c["n_steps"], c["batch_size"]
+        if train_steps < n_steps:  # a small budget: one rollout of it all, one full batch
+            n_steps = batch_size = max(2, train_steps)
+        self.extra.update(n_steps_used=n_steps, batch_size_used=batch_size)
+        return SB3PPO(
+            "MlpPolicy",
+            env,
+            learning_rate=c["learning_rate"],
+            n_steps=n_steps,
+            batch_size=batch_size,
+            n_epochs=c["n_epochs"],
+            ent_coef=c["ent_coef"],
+            clip_range=c["clip_range"],
+            policy_kwargs={"net_arch": list(c["net_arch"])},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
+
+
+@register("sac")
+class SAC(_StableBaselines):
+    """stable-baselines3 SAC; learning_starts is capped at the training steps."""
+
+    description = "SAC (stable-baselines3) trained for the budget in environment steps"
+    options: ClassVar[dict[str, Option]] = {
+        **_COMMON,
+        "learning_starts": Option(100, "random steps before learning (capped)", "int", low=0),
+        "batch_size": Option(64, "minibatch size", "int", low=1),
+        "buffer_size": Option(
+            None, "replay buffer; None holds the whole budget", "int", low=1, none_ok=True
+        ),
+        "tau": Option(0.005, "target network update rate", "float", low=0.0, high=1.0),
+        "train_freq": Option(1, "environment steps between updates", "int", low=1),
+        "gradient_steps": Option(1, "gradient steps per update", "int", low=1),
+    }
+
+    def _model(self, env: gym.Env, seed: int, train_steps: int) -> Any:
+        from stable_baselines3 import SAC as SB3SAC
+
+        c = self.config
+        learning_starts = min(c["learning_starts"], train_steps)
+        self.extra["learning_starts_used"] = learning_starts
+        return SB3SAC(
+            "MlpPolicy",
+            env,
+            learning_rate=c["learning_rate"],
+            buffer_size=c["buffer_size"] or max(1, self.budget),
+            learning_starts=learning_starts,
+            batch_size=c["batch_size"],
+            tau=c["tau"],
+            train_freq=c["train_freq"],
+            gradient_steps=c["gradient_steps"],
+            policy_kwargs={"net_arch": list(c["net_arch"])},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
