@@ -1,5 +1,6 @@
 """mount-env: engine-mount design as a Gymnasium environment and an optimisation benchmark."""
 
+from . import envs  # registers the Gymnasium environments (mount_env/EngineMount-v0, ...)
 from .design import PAPER_DESIGNS, PAPER_SPACE, DesignSpace
 from .engine import PAPER_ENGINE, EngineSpec, derived_masses
 from .response import (
@@ -10,6 +11,7 @@ from .response import (
     mount_peaks,
     natural_frequencies,
     peak_displacement,
+    rigid_body_modes,
     simulate_rk45,
     steady_state,
 )
@@ -27,10 +29,12 @@ __all__ = [
     "SteadyStateResponse",
     "__version__",
     "derived_masses",
+    "envs",
     "evaluate",
     "mount_peaks",
     "natural_frequencies",
     "peak_displacement",
+    "rigid_body_modes",
     "simulate_rk45",
     "steady_state",
 ]

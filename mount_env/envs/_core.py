@@ -1,0 +1,559 @@
+"""What the mount_env environments share: engine context, action checks, infos, rewards, bases.
+
+The environments meet the physics only through :func:`mount_env.response.evaluate`, always on a
+batch: a single environment evaluates a batch of one, a vector environment a batch of N, so the two
+run the same arithmetic and agree to the last bit.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..design import DesignSpace
+from ..engine import PAPER_ENGINE, EngineSpec
+from ..response import Evaluation, evaluate
+
+__all__ = [
+    "CONTEXT_FIELDS",
+    "CONTEXT_SPAN",
+    "PEAK_DECADES",
+    "PEAK_SCALE_UM",
+    "REWARD_TERMS",
+    "MountEnvBase",
+    "MountVectorEnvBase",
+    "check_actions",
+    "check_engine_and_space",
+    "engine_context",
+    "engine_parameters",
+    "peak_observation",
+]
+
+CONTEXT_FIELDS: tuple[str, ...] = (
+    "speed_rad_s",
+    "rotating_mass_kg",
+    "reciprocating_mass_kg",
+    "gas_pressure_pa",
+    "mount_stiffness_x_n_m",
+    "mount_stiffness_y_n_m",
+    "mount_stiffness_z_n_m",
+    "mount_damping_s",
+)
+"""The engine parameters an observation's context describes, in order."""
+
+CONTEXT_SPAN = 4.0
+"""A context entry is log(p / p_paper) / log(CONTEXT_SPAN), clipped to [-1, 1]: ×¼ … ×4 of paper."""
+
+PEAK_SCALE_UM = 100.0
+"""Peak observations are log10(D_i / PEAK_SCALE_UM) / PEAK_DECADES, clipped to [-1, 1]."""
+
+PEAK_DECADES = 1.5
+"""So the observable peaks run from 100 µm / 10^1.5 ≈ 3.2 µm to 100 µm · 10^1.5 ≈ 3.2 mm."""
+
+REWARD_TERMS: tuple[str, ...] = ("peak_displacement_um",)
+"""Named reward terms; the reward is the weighted sum of those present in ``reward_weights``."""
+
+_DEFAULT_WEIGHTS = {"peak_displacement_um": 1.0}
+
+
+def engine_parameters(engine: EngineSpec) -> np.ndarray:
+    """The raw values of :data:`CONTEXT_FIELDS` for one engine, float64 (8,)."""
+    kx, ky, kz = engine.mount_stiffness_n_m
+    return np.array(
+        [
+            engine.speed_rad_s,
+            engine.rotating_mass_kg,
+            engine.reciprocating_mass_kg,
+            engine.gas_pressure_pa,
+            kx,
+            ky,
+            kz,
+            engine.mount_damping_s,
+        ],
+        dtype=np.float64,
+    )
+
+
+_PAPER_PARAMETERS = engine_parameters(PAPER_ENGINE)
+
+
+def engine_context(engine: EngineSpec) -> np.ndarray:
+    """Normalised engine parameters, float32 (8,) in [-1, 1]; zeros for ``PAPER_ENGINE``.
+
+    A log scale because the parameters act as scale factors: doubling and halving the mount
+    stiffness are equally far from the paper engine. A parameter of zero (no gas pressure, no
+    damping) maps to -1.
+    """
+    ratio = engine_parameters(engine) / _PAPER_PARAMETERS
+    with np.errstate(divide="ignore"):
+        context = np.log(ratio) / np.log(CONTEXT_SPAN)
+    return np.clip(context, -1.0, 1.0).astype(np.float32)
+
+
+def peak_observation(mount_peaks_um: np.ndarray) -> np.ndarray:
+    """Per-mount peaks (µm) as float32 observations in [-1, 1] on a log scale (see PEAK_SCALE_UM).
+
+    A log scale because good designs differ by a few µm near 80–100 µm while random designs reach
+    1.4 mm; a linear scale would squash the region that matters.
+    """
+    with np.errstate(divide="ignore"):
+        value = np.log10(np.asarray(mount_peaks_um) / PEAK_SCALE_UM) / PEAK_DECADES
+    return np.clip(value, -1.0, 1.0).astype(np.float32)
+
+
+def check_actions(actions: Any, shape: tuple[int | None, ...], name: str = "action") -> np.ndarray:
+    """Validate a (batch of) normalised action(s) and clip it to [-1, 1], as float64.
+
+    ``shape`` may hold None for a free batch axis. Raises ValueError for a non-numeric array, a
+    wrong shape or a non-finite entry: those are bugs in the caller, whereas a finite value outside
+    the box is simply clipped to it.
+    """
+    shown = (
+        "("
+        + ", ".join("n" if s is None else str(s) for s in shape)
+        + (",)" if len(shape) == 1 else ")")
+    )
+    allowed = f"allowed: finite real numbers, shape {shown}; values outside [-1, 1] are clipped"
+    try:
+        array = np.asarray(actions)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a numeric array ({allowed}), got {actions!r}") from error
+    if array.dtype.kind not in "iuf":
+        raise ValueError(
+            f"{name} must be a real numeric array ({allowed}), got dtype {array.dtype}"
+        )
+    if len(array.shape) != len(shape) or any(
+        want is not None and got != want for got, want in zip(array.shape, shape, strict=True)
+    ):
+        raise ValueError(f"{name} must have shape {shown}, got shape {array.shape} ({allowed})")
+    array = array.astype(np.float64)
+    finite = np.isfinite(array)
+    if not finite.all():
+        index = tuple(int(i) for i in np.argwhere(~finite)[0])
+        raise ValueError(
+            f"{name} must be finite; {name}[{', '.join(map(str, index))}] is {array[index]!r} "
+            f"({allowed})"
+        )
+    return np.clip(array, -1.0, 1.0)
+
+
+def check_start_designs(
+    designs: Any, design_space: DesignSpace, batch: int | None = None
+) -> np.ndarray:
+    """Validate physical start design(s) given through ``reset(options={"design": ...})``.
+
+    Accepts shape (d,), or also (batch, d) when ``batch`` is given; returns float64 (batch, d) or
+    (1, d). Every variable must be finite and inside the design space's bounds.
+    """
+    name = 'options["design"]'
+    d = design_space.dim
+    shapes = f"({d},)" + ("" if batch is None else f" or ({batch}, {d})")
+    try:
+        array = np.asarray(designs, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(
+            f"{name} must be a physical design of shape {shapes}, got {designs!r}"
+        ) from error
+    if array.shape == (d,):
+        array = array[None]
+    elif batch is None or array.shape != (batch, d):
+        raise ValueError(f"{name} must have shape {shapes}, got shape {array.shape}")
+    finite = np.isfinite(array)
+    if not finite.all():
+        index = tuple(int(i) for i in np.argwhere(~finite)[0])
+        raise ValueError(f"{name} must be finite; entry {index} is {array[index]!r}")
+    lower, upper = design_space.lower_array, design_space.upper_array
+    outside = (array < lower) | (array > upper)
+    if outside.any():
+        r, j = (int(i) for i in np.argwhere(outside)[0])
+        raise ValueError(
+            f"{name} must lie inside the design space; {design_space.names[j]} (index {j}) is "
+            f"{array[r, j]!r}, allowed [{lower[j]!r}, {upper[j]!r}]"
+        )
+    return array.copy()
+
+
+def check_engine_and_space(engine: Any, design_space: Any) -> None:
+    """Raise ValueError unless engine and design space have the right types and agree."""
+    if not isinstance(engine, EngineSpec):
+        raise ValueError(f"engine must be an EngineSpec, got {type(engine).__name__}: {engine!r}")
+    if not isinstance(design_space, DesignSpace):
+        raise ValueError(
+            f"design_space must be a DesignSpace, got {type(design_space).__name__}: "
+            f"{design_space!r}"
+        )
+    if design_space.n_cylinders != engine.n_cylinders:
+        raise ValueError(
+            f"design_space.n_cylinders={design_space.n_cylinders} must equal "
+            f"engine.n_cylinders={engine.n_cylinders} (one lead angle per crank throw)"
+        )
+
+
+def _check_reward_weights(reward_weights: Mapping[str, float] | None) -> dict[str, float]:
+    if reward_weights is None:
+        return dict(_DEFAULT_WEIGHTS)
+    if not isinstance(reward_weights, Mapping) or not reward_weights:
+        raise ValueError(
+            f"reward_weights must be a non-empty mapping of term name to weight, "
+            f"got {reward_weights!r}"
+        )
+    weights = {}
+    for key, value in reward_weights.items():
+        if key not in REWARD_TERMS:
+            raise ValueError(
+                f"reward_weights has unknown term {key!r}; known terms: {list(REWARD_TERMS)}"
+            )
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ValueError(f"reward_weights[{key!r}] must be a real number, got {value!r}")
+        if not np.isfinite(value):
+            raise ValueError(f"reward_weights[{key!r}] must be finite, got {value!r}")
+        weights[key] = float(value)
+    return weights
+
+
+def _check_render_mode(render_mode: Any, modes: Sequence[str]) -> None:
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {list(modes)}, got {render_mode!r}")
+
+
+def evaluation_batch(designs: np.ndarray, evaluation: Evaluation) -> dict[str, Any]:
+    """The per-design info values of a batch, as arrays with a leading batch axis."""
+    peaks_um = evaluation.mount_peaks_m * 1e6
+    return {
+        "design": designs,
+        "mount_peaks_um": peaks_um,
+        "D_um": evaluation.peak_m * 1e6,
+        "natural_frequencies_hz": evaluation.natural_frequencies_hz,
+    }
+
+
+def reward_terms(d_um: np.ndarray) -> dict[str, np.ndarray]:
+    """The named reward terms of a batch (each (B,)); larger is better."""
+    return {"peak_displacement_um": -np.asarray(d_um, dtype=np.float64)}
+
+
+def weighted_reward(terms: Mapping[str, np.ndarray], weights: Mapping[str, float]) -> np.ndarray:
+    """Σ weight · term over the weighted terms, (B,) float64."""
+    total = np.zeros_like(next(iter(terms.values())))
+    for key, weight in weights.items():
+        total = total + weight * terms[key]
+    return total
+
+
+def row(batch: Mapping[str, Any], i: int) -> dict[str, Any]:
+    """Row i of a batch of infos as one environment's info: arrays copied, (B,) → Python floats."""
+    info: dict[str, Any] = {}
+    for key, value in batch.items():
+        if isinstance(value, Mapping):
+            info[key] = row(value, i)
+        elif value.ndim == 1:
+            info[key] = value[i].item()
+        else:
+            info[key] = np.array(value[i])
+    return info
+
+
+def take(batch: Mapping[str, Any], rows: Any) -> dict[str, Any]:
+    """The rows (an index or mask) of every array of a batch of infos."""
+    return {
+        key: take(value, rows) if isinstance(value, Mapping) else value[rows]
+        for key, value in batch.items()
+    }
+
+
+def scatter(batch: Mapping[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """Spread a batch over the True rows of ``mask`` (zeros elsewhere), for :func:`merge_infos`."""
+    out: dict[str, Any] = {}
+    for key, value in batch.items():
+        if isinstance(value, Mapping):
+            out[key] = scatter(value, mask)
+        else:
+            full = np.zeros((mask.shape[0], *value.shape[1:]), dtype=value.dtype)
+            full[mask] = value
+            out[key] = full
+    return out
+
+
+def _batch_seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """Per-environment seeds, as SyncVectorEnv derives them: s → s, s+1, …, s+n-1."""
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"seed must be None, an int or {n} seeds (one per env), got {seed!r}")
+    return seeds
+
+
+def merge_infos(
+    infos: dict[str, Any], batch: Mapping[str, Any], mask: np.ndarray
+) -> dict[str, Any]:
+    """Add the rows ``mask`` of a batch of infos to vector-style infos, with ``_key`` masks.
+
+    This is what ``VectorEnv._add_info`` does one environment at a time, done for all at once:
+    values of unmasked rows stay zero and a key nobody has is left out.
+    """
+    if not mask.any():
+        return infos
+    for key, value in batch.items():
+        if isinstance(value, Mapping):
+            infos[key] = merge_infos(infos.get(key, {}), value, mask)
+        else:
+            array = infos[key] if key in infos else np.zeros_like(value)
+            array[mask] = value[mask]
+            infos[key] = array
+        infos[f"_{key}"] = infos.get(f"_{key}", np.zeros(mask.shape, dtype=np.bool_)) | mask
+    return infos
+
+
+def _title(env: Any) -> str:
+    spec = getattr(env, "spec", None)
+    return spec.id if spec is not None else type(env).__name__
+
+
+class MountEnvBase(gym.Env[np.ndarray, np.ndarray]):
+    """Construction checks, rendering and pickling shared by the single environments."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
+
+    def _setup(
+        self,
+        engine: EngineSpec,
+        design_space: DesignSpace,
+        render_mode: str | None,
+        reward_weights: Mapping[str, float] | None,
+    ) -> None:
+        check_engine_and_space(engine, design_space)
+        _check_render_mode(render_mode, self.metadata["render_modes"])
+        self.engine: EngineSpec = engine
+        self.design_space: DesignSpace = design_space
+        self.render_mode = render_mode
+        self.reward_weights: dict[str, float] = _check_reward_weights(reward_weights)
+        self.action_space = spaces.Box(-1.0, 1.0, (design_space.dim,), dtype=np.float32)
+        self._design: np.ndarray | None = None
+        self._viewer: Any = None
+
+    def _evaluate(self, designs: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+        """Evaluate physical designs (B, d): the info batch and the rewards (B,)."""
+        batch = evaluation_batch(designs, evaluate(designs, self.engine))
+        terms = reward_terms(batch["D_um"])
+        batch["reward_terms"] = terms
+        return batch, weighted_reward(terms, self.reward_weights)
+
+    def _rewards_only(self, actions: Any) -> np.ndarray:
+        """Rewards (n,) of a batch of actions (n, d), checked and clipped as ``step`` does."""
+        clipped = check_actions(actions, (None, self.design_space.dim), name="actions")
+        if clipped.shape[0] == 0:
+            return np.zeros(0)
+        designs = self.design_space.to_physical(clipped)
+        d_um = evaluate(designs, self.engine, with_frequencies=False).peak_m * 1e6
+        return weighted_reward(reward_terms(d_um), self.reward_weights)
+
+    def render(self) -> np.ndarray | None:
+        """The current design on its block as an (H, W, 3) uint8 picture (None in human mode)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render() without a render mode; pass render_mode='rgb_array' "
+                f"or 'human' to gymnasium.make({_title(self)!r}, ...)"
+            )
+            return None
+        from ..render import HumanViewer, render_design
+
+        frame = render_design(self._design, self.engine, self.design_space, title=self._caption())
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer(self.metadata["render_fps"])
+        self._viewer.show(frame)
+        return None
+
+    def _caption(self) -> str:
+        return _title(self)
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_viewer"] = None  # a window does not travel
+        return state
+
+
+class MountVectorEnvBase(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """Seeding, partial resets, info batching and rendering shared by the vector environments.
+
+    Autoreset is SAME_STEP: a sub-environment whose episode ends is reset within that step, so
+    every step is a real evaluation (a one-step episode wastes none) and the observation returned
+    is the new episode's first, with the ended one's last in ``infos["final_obs"]``.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 4,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def _setup(
+        self,
+        num_envs: int,
+        engine: EngineSpec,
+        design_space: DesignSpace,
+        render_mode: str | None,
+        reward_weights: Mapping[str, float] | None,
+        single_observation_space: spaces.Box,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral):
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_engine_and_space(engine, design_space)
+        _check_render_mode(render_mode, self.metadata["render_modes"])
+        self.num_envs = int(num_envs)
+        self.engine: EngineSpec = engine
+        self.design_space: DesignSpace = design_space
+        self.render_mode = render_mode
+        self.reward_weights: dict[str, float] = _check_reward_weights(reward_weights)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (design_space.dim,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.single_observation_space = single_observation_space
+        self.observation_space = batch_space(single_observation_space, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._seeds: list[int | None] = [None] * self.num_envs
+        self._observations = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._designs = np.full((self.num_envs, design_space.dim), np.nan)
+        self._has_design = np.zeros(self.num_envs, dtype=np.bool_)
+
+    # Seeding mirrors SyncVectorEnv over N single environments: env i owns a generator.
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """One generator per sub-environment (created with a random seed if never seeded)."""
+        return tuple(self._rng(i) for i in range(self.num_envs))
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:
+        """One seed per sub-environment (a random one if never seeded)."""
+        for i in range(self.num_envs):
+            self._rng(i)
+        return tuple(self._seeds)
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], self._seeds[i] = seeding.np_random()
+        return self._rngs[i]
+
+    def _reset_mask(
+        self, seed: int | Sequence[int | None] | None, options: dict[str, Any] | None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reseed the masked sub-environments; return the mask and the remaining options."""
+        options = dict(options) if options else {}
+        mask = np.ones(self.num_envs, dtype=np.bool_)
+        if "reset_mask" in options:
+            mask = options.pop("reset_mask")
+            if not (
+                isinstance(mask, np.ndarray)
+                and mask.dtype == np.bool_
+                and mask.shape == (self.num_envs,)
+                and mask.any()
+            ):
+                raise ValueError(
+                    f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},)"
+                    f" with at least one True, got {mask!r}"
+                )
+        for i, s in enumerate(_batch_seeds(seed, self.num_envs)):
+            if mask[i] and (s is not None or self._rngs[i] is None):
+                self._rngs[i], self._seeds[i] = seeding.np_random(s)
+        return mask, options
+
+    def _check_batch_actions(self, actions: Any) -> np.ndarray:
+        return check_actions(actions, self.action_space.shape, name="actions")
+
+    def _evaluate(
+        self, designs: np.ndarray, engines: Sequence[EngineSpec] | None = None
+    ) -> tuple[dict[str, Any], np.ndarray]:
+        """Evaluate physical designs (B, d) with one ``evaluate`` call per distinct engine."""
+        if engines is None:
+            evaluation = evaluate(designs, self.engine)
+        else:
+            evaluation = _evaluate_grouped(designs, engines)
+        batch = evaluation_batch(designs, evaluation)
+        terms = reward_terms(batch["D_um"])
+        batch["reward_terms"] = terms
+        return batch, weighted_reward(terms, self.reward_weights)
+
+    def _final_infos(
+        self,
+        infos: dict[str, Any],
+        observations: np.ndarray,
+        step_batch: dict[str, Any],
+        done: np.ndarray,
+    ) -> dict[str, Any]:
+        """Record the ended episodes' last observations and infos, as SAME_STEP autoreset does."""
+        if done.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final_obs[i] = observations[i].copy()
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = done.copy()
+            infos["final_info"] = merge_infos({}, step_batch, done)
+            infos["_final_info"] = done.copy()
+        return infos
+
+    def _engines_for_render(self) -> Sequence[EngineSpec]:
+        return [self.engine] * self.num_envs
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One (H, W, 3) uint8 picture per sub-environment, as SyncVectorEnv returns them."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render() without a render mode; pass render_mode='rgb_array' "
+                "to gymnasium.make_vec(...)"
+            )
+            return None
+        from ..render import render_design
+
+        engines = self._engines_for_render()
+        return tuple(
+            render_design(
+                self._designs[i] if self._has_design[i] else None,
+                engines[i],
+                self.design_space,
+                title=f"{_title(self)} [{i}]",
+            )
+            for i in range(self.num_envs)
+        )
+
+
+def _evaluate_grouped(designs: np.ndarray, engines: Sequence[EngineSpec]) -> Evaluation:
+    """Evaluate each design with its own engine, one batched ``evaluate`` call per distinct engine.
+
+    ``evaluate`` takes one engine per call, so sub-environments with different engines cannot
+    share a call; sub-environments with equal engines do.
+    """
+    groups: dict[EngineSpec, list[int]] = {}
+    for i, engine in enumerate(engines):
+        groups.setdefault(engine, []).append(i)
+    if len(groups) == 1:
+        return evaluate(designs, engines[0])
+    n = designs.shape[0]
+    peaks: np.ndarray | None = None
+    frequencies: np.ndarray | None = None
+    for engine, rows in groups.items():
+        part = evaluate(designs[rows], engine)
+        if peaks is None:
+            peaks = np.zeros((n, part.mount_peaks_m.shape[1]))
+            frequencies = np.zeros((n, part.natural_frequencies_hz.shape[1]))
+        peaks[rows] = part.mount_peaks_m
+        frequencies[rows] = part.natural_frequencies_hz
+    assert peaks is not None and frequencies is not None
+    return Evaluation(peaks, peaks.max(axis=-1), frequencies)

@@ -1,0 +1,329 @@
+"""EngineMountRandomized-v0: one design per episode for an engine drawn at random at each reset."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from ..design import PAPER_SPACE, DesignSpace
+from ..engine import PAPER_ENGINE, EngineSpec
+from ._core import (
+    CONTEXT_FIELDS,
+    CONTEXT_SPAN,
+    MountEnvBase,
+    MountVectorEnvBase,
+    check_actions,
+    engine_context,
+    engine_parameters,
+    merge_infos,
+    row,
+)
+
+__all__ = [
+    "DEFAULT_ENGINE_RANGES",
+    "EngineMountRandomizedEnv",
+    "EngineMountRandomizedVectorEnv",
+    "EngineRanges",
+]
+
+
+@dataclass(frozen=True)
+class EngineRanges:
+    """Ranges (low, high) of the engine parameters drawn at each reset, as factors of a base engine.
+
+    Each factor is drawn log-uniformly in its range (these are scale parameters: ×0.5 and ×2 are
+    equally likely under (0.5, 2)); ``low == high`` fixes it. The mount stiffness factor scales
+    k_x, k_y and k_z together; the balance mass stays the base engine's, as a design choice made
+    for the nominal engine would.
+    """
+
+    speed: tuple[float, float] = (0.6, 1.7)
+    """Crank speed ω: 95–270 rad/s around the paper's 159, taking in 2500 rpm (262 rad/s)."""
+    rotating_mass: tuple[float, float] = (0.9, 1.1)
+    """Rotating mass per cylinder m_rot (manufacturing spread)."""
+    reciprocating_mass: tuple[float, float] = (0.8, 1.2)
+    """Reciprocating mass per cylinder m_rec (e.g. piston variants)."""
+    gas_pressure: tuple[float, float] = (0.5, 1.5)
+    """Cylinder pressure p_gas of the piston-slap model (load)."""
+    mount_stiffness: tuple[float, float] = (0.5, 2.0)
+    """Mount rubber stiffness (k_x, k_y, k_z), one common factor (compound and temperature)."""
+    mount_damping: tuple[float, float] = (0.5, 2.0)
+    """Mount damping β_d (the paper gives no value; MODEL.md assumes one)."""
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            try:
+                low, high = (float(v) for v in value)
+            except (TypeError, ValueError) as error:
+                raise ValueError(
+                    f"EngineRanges.{field.name} must be a pair (low, high) of factors, "
+                    f"got {value!r}"
+                ) from error
+            if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
+                raise ValueError(
+                    f"EngineRanges.{field.name} must be finite factors with 0 < low <= high, "
+                    f"got {value!r}"
+                )
+            object.__setattr__(self, field.name, (low, high))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The factor names, in the order of :meth:`sample` and ``info["engine_factors"]``."""
+        return tuple(field.name for field in dataclasses.fields(cls))
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.array([getattr(self, name)[0] for name in self.names()])
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.array([getattr(self, name)[1] for name in self.names()])
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        """Factors (6,) drawn log-uniformly in the ranges with ``rng``."""
+        return np.exp(rng.uniform(np.log(self.lower), np.log(self.upper)))
+
+    @staticmethod
+    def apply(engine: EngineSpec, factors: np.ndarray) -> EngineSpec:
+        """The engine with its parameters scaled by ``factors`` (in :meth:`names` order)."""
+        speed, m_rot, m_rec, pressure, stiffness, damping = (float(f) for f in factors)
+        return dataclasses.replace(
+            engine,
+            speed_rad_s=engine.speed_rad_s * speed,
+            rotating_mass_kg=engine.rotating_mass_kg * m_rot,
+            reciprocating_mass_kg=engine.reciprocating_mass_kg * m_rec,
+            gas_pressure_pa=engine.gas_pressure_pa * pressure,
+            mount_stiffness_n_m=tuple(k * stiffness for k in engine.mount_stiffness_n_m),
+            mount_damping_s=engine.mount_damping_s * damping,
+        )
+
+
+DEFAULT_ENGINE_RANGES = EngineRanges()
+"""The documented default ranges of :class:`EngineMountRandomizedEnv`."""
+
+
+def _check_ranges(engine: EngineSpec, ranges: Any) -> None:
+    """The ranges must be EngineRanges whose engines the context can tell apart (no clipping)."""
+    if not isinstance(ranges, EngineRanges):
+        raise ValueError(f"ranges must be an EngineRanges, got {type(ranges).__name__}: {ranges!r}")
+    if not isinstance(engine, EngineSpec):
+        return  # reported by the common checks
+    paper = engine_parameters(PAPER_ENGINE)
+    for factors in (ranges.lower, ranges.upper):
+        ratio = engine_parameters(EngineRanges.apply(engine, factors)) / paper
+        bad = (ratio > 0.0) & ((ratio < 1.0 / CONTEXT_SPAN) | (ratio > CONTEXT_SPAN))
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise ValueError(
+                f"ranges reach {CONTEXT_FIELDS[j]} = {ratio[j]:.3g} × the paper engine's, outside "
+                f"the observable ×1/{CONTEXT_SPAN:g}…×{CONTEXT_SPAN:g}; narrow ranges or change "
+                "the base engine"
+            )
+
+
+def _context_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (len(CONTEXT_FIELDS),), dtype=np.float32)
+
+
+class EngineMountRandomizedEnv(MountEnvBase):
+    """
+    ## Description
+
+    `EngineMount-v0` with domain randomisation: every `reset` draws a new engine around the base
+    engine (speed, rotating and reciprocating mass, gas pressure, mount stiffness and damping, see
+    :class:`EngineRanges`) and the observation tells which. A policy therefore learns a map from
+    engine to design, rather than one design, and can be asked for a design for an engine it has
+    not seen.
+
+    ## Action Space
+
+    `Box(-1, 1, (22,), float32)`: the normalised design, as in `EngineMount-v0`. Finite values
+    outside [−1, 1] are clipped; NaN or infinite entries and a wrong shape raise `ValueError`.
+
+    ## Observation Space
+
+    `Box(-1, 1, (8,), float32)`: the drawn engine's context, log(p / p_paper) / log 4 for
+    p = (speed, rotating mass, reciprocating mass, gas pressure, k_x, k_y, k_z, β_d), the same
+    encoding as `EngineMount-v0`. The constructor refuses ranges whose engines would be clipped.
+
+    ## Rewards
+
+    Σ_k w_k · term_k over `info["reward_terms"]`: by default −D in micrometres, for the drawn
+    engine.
+
+    ## Starting State
+
+    The engine is `ranges.apply(engine, ranges.sample(self.np_random))`: factors drawn
+    log-uniformly in each range. Default ranges (factors of the base engine): speed 0.6–1.7,
+    rotating mass 0.9–1.1, reciprocating mass 0.8–1.2, gas pressure 0.5–1.5, mount stiffness
+    0.5–2.0, mount damping 0.5–2.0.
+
+    ## Episode End
+
+    Termination after the single step (`terminated=True`, `truncated=False`).
+
+    ## Info
+
+    After `step`: `"design"`, `"mount_peaks_um"`, `"D_um"`, `"natural_frequencies_hz"`,
+    `"reward_terms"` (as `EngineMount-v0`) and `"engine_factors"` ((6,), in `EngineRanges.names()`
+    order). `reset` returns `"engine_factors"`. `env.unwrapped.engine` is the drawn engine and
+    `env.unwrapped.base_engine` the one the factors scale.
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym
+    >>> from mount_env.envs import EngineRanges
+    >>> env = gym.make("mount_env/EngineMountRandomized-v0", ranges=EngineRanges(speed=(0.8, 1.2)))
+    >>> obs, info = env.reset(seed=0)
+
+    ```
+
+    | Parameter        | Type           | Default        | Description                   |
+    |------------------|----------------|----------------|-------------------------------|
+    | `engine`         | `EngineSpec`   | `PAPER_ENGINE` | base engine the factors scale |
+    | `design_space`   | `DesignSpace`  | `PAPER_SPACE`  | maps actions to designs       |
+    | `ranges`         | `EngineRanges` | default ranges | factor ranges drawn at reset  |
+    | `render_mode`    | `str` or None  | `None`         | `"rgb_array"` or `"human"`    |
+    | `reward_weights` | `dict` or None | peak term 1.0  | weights of `reward_terms`     |
+
+    `env.unwrapped.reward_batch(actions)` scores actions (n, 22) for the current engine in one
+    batched call without changing the environment's state.
+
+    ## Vectorized environment
+
+    :class:`EngineMountRandomizedVectorEnv` (`AutoresetMode.SAME_STEP`). Because `evaluate` takes
+    one engine per call, it makes one batched call per distinct engine among the N sub-environments.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    def __init__(
+        self,
+        engine: EngineSpec = PAPER_ENGINE,
+        design_space: DesignSpace = PAPER_SPACE,
+        ranges: EngineRanges = DEFAULT_ENGINE_RANGES,
+        render_mode: str | None = None,
+        reward_weights: Mapping[str, float] | None = None,
+    ) -> None:
+        _check_ranges(engine, ranges)
+        self._setup(engine, design_space, render_mode, reward_weights)
+        self.base_engine: EngineSpec = engine
+        self.ranges: EngineRanges = ranges
+        self.observation_space = _context_space()
+        self._factors = np.ones(len(EngineRanges.names()))
+        self._context = engine_context(engine)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(
+                f"options must be empty for EngineMountRandomized-v0, got keys {list(options)}"
+            )
+        self._factors = self.ranges.sample(self.np_random)
+        self.engine = EngineRanges.apply(self.base_engine, self._factors)
+        self._context = engine_context(self.engine)
+        self._design = None
+        if self.render_mode == "human":
+            self.render()
+        return self._context.copy(), {"engine_factors": self._factors.copy()}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        normalized = check_actions(action, self.action_space.shape)
+        batch, rewards = self._evaluate(self.design_space.to_physical(normalized[None]))
+        info = row(batch, 0)
+        info["engine_factors"] = self._factors.copy()
+        self._design = info["design"].copy()
+        if self.render_mode == "human":
+            self.render()
+        return self._context.copy(), float(rewards[0]), True, False, info
+
+    def reward_batch(self, actions: np.ndarray) -> np.ndarray:
+        """Rewards (n,) of actions (n, 22) for the current engine, checked as in ``step``."""
+        return self._rewards_only(actions)
+
+
+class EngineMountRandomizedVectorEnv(MountVectorEnvBase):
+    """N copies of :class:`EngineMountRandomizedEnv`, each drawing its engines from its own rng.
+
+    Equal, for equal seeds and actions, to ``SyncVectorEnv`` over N ``EngineMountRandomizedEnv``
+    with ``autoreset_mode=AutoresetMode.SAME_STEP``. ``evaluate`` takes one engine per call, so a
+    step makes one batched call per distinct engine (with continuous ranges, one per
+    sub-environment); sub-environments that share an engine share a call.
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        engine: EngineSpec = PAPER_ENGINE,
+        design_space: DesignSpace = PAPER_SPACE,
+        ranges: EngineRanges = DEFAULT_ENGINE_RANGES,
+        render_mode: str | None = None,
+        reward_weights: Mapping[str, float] | None = None,
+    ) -> None:
+        _check_ranges(engine, ranges)
+        self._setup(num_envs, engine, design_space, render_mode, reward_weights, _context_space())
+        self.base_engine: EngineSpec = engine
+        self.ranges: EngineRanges = ranges
+        self._engines: list[EngineSpec] = [engine] * self.num_envs
+        self._rendered_engines: list[EngineSpec] = list(self._engines)
+        self._factors = np.ones((self.num_envs, len(EngineRanges.names())))
+        self._observations[:] = engine_context(engine)
+
+    @property
+    def engines(self) -> tuple[EngineSpec, ...]:
+        """The current engine of each sub-environment."""
+        return tuple(self._engines)
+
+    def _draw_engines(self, mask: np.ndarray) -> dict[str, Any]:
+        for i in np.flatnonzero(mask):
+            self._factors[i] = self.ranges.sample(self._rng(i))
+            self._engines[i] = EngineRanges.apply(self.base_engine, self._factors[i])
+            self._observations[i] = engine_context(self._engines[i])
+        return {"engine_factors": self._factors.copy()}
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        mask, options = self._reset_mask(seed, options)
+        if options:
+            raise ValueError(
+                f"options must be empty for EngineMountRandomized-v0, got keys {list(options)}"
+            )
+        self._has_design[mask] = False
+        reset_batch = self._draw_engines(mask)
+        return self._observations.copy(), merge_infos({}, reset_batch, mask)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        normalized = self._check_batch_actions(actions)
+        batch, rewards = self._evaluate(self.design_space.to_physical(normalized), self._engines)
+        batch["engine_factors"] = self._factors.copy()
+        done = np.ones(self.num_envs, dtype=np.bool_)
+        infos = self._final_infos({}, self._observations, batch, done)
+        self._designs[:] = batch["design"]
+        self._has_design[:] = True
+        self._rendered_engines = list(self._engines)
+        infos = merge_infos(infos, self._draw_engines(done), done)
+        return (
+            self._observations.copy(),
+            rewards,
+            done,
+            np.zeros(self.num_envs, dtype=np.bool_),
+            infos,
+        )
+
+    def _engines_for_render(self) -> list[EngineSpec]:
+        return self._rendered_engines
