@@ -77,7 +77,12 @@ def _evaluate(args: argparse.Namespace) -> None:
     for i, peak in enumerate(peaks_um, start=1):
         print(f"  mount {i} peak displacement D_{i}: {peak:10.3f} µm")
     print(f"  peak displacement D (max over mounts): {result.peak_m[0] * 1e6:10.3f} µm")
-    frequencies = ", ".join(f"{f:.3f}" for f in result.natural_frequencies_hz[0])
+    frequencies = ", ".join(
+        f"{f:.3f}" + (" (rigid-body mode)" if rigid else "")
+        for f, rigid in zip(
+            result.natural_frequencies_hz[0], result.rigid_body_modes[0], strict=True
+        )
+    )
     print(f"  natural frequencies (Hz): {frequencies}")
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .design import check_designs, split_design
-from .engine import PAPER_ENGINE, EngineSpec
+from .engine import PAPER_ENGINE, EngineSpec, cached
 from .excitation import MAX_ORDER, force_harmonics, force_mean, generalized_force
 from .mounts import mount_matrices
 
@@ -26,6 +26,7 @@ __all__ = [
     "mount_peaks",
     "natural_frequencies",
     "peak_displacement",
+    "rigid_body_modes",
     "simulate_rk45",
     "steady_state",
 ]
@@ -51,11 +52,56 @@ def _as_batch(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, bool
     return np.atleast_2d(array), array.ndim == 1
 
 
-def _system(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stiffness K (B, 6, 6), kinematic maps T (B, n_m, 3, 6) and lead angles (B, n_cyl)."""
+def _system(
+    designs: np.ndarray, engine: EngineSpec, *, forced: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stiffness K (B, 6, 6), kinematic maps T (B, n_m, 3, 6) and lead angles (B, n_cyl).
+
+    ``forced`` callers solve the forced response and need a non-singular dynamic stiffness.
+    """
     positions, angles, lead = split_design(designs, engine.n_cylinders)
-    stiffness, maps = mount_matrices(positions, angles, engine.mount_stiffness_n_m)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+        stiffness, maps = mount_matrices(positions, angles, engine.mount_stiffness_n_m)
+    finite = np.isfinite(stiffness).all(axis=(-1, -2))
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(
+            f"design {bad}: the stiffness matrix K overflows for mount positions "
+            f"{positions[bad].tolist()} m with mount_stiffness_n_m="
+            f"{list(engine.mount_stiffness_n_m)}; K = Σ k r² must stay below 1.8e308"
+        )
+    if forced and engine.mount_damping_s * engine.speed_rad_s < _RESONANCE_DAMPING:
+        _check_resonance(stiffness, engine)
     return stiffness, maps, lead
+
+
+_RESONANCE_DAMPING = 1e-6
+"""Below this β_d ω a design can sit so close to an undamped resonance that Z_k is singular."""
+_RESONANCE_GAP = 1e-9
+"""|ω_n² − (kω)²| + kω β_d ω_n² below this share of (kω)² counts as singular."""
+
+
+def _check_resonance(stiffness: np.ndarray, engine: EngineSpec) -> None:
+    """Refuse designs whose dynamic stiffness is singular: an (almost) undamped natural
+    frequency exactly on an engine order. Near, not on, the answer is large and correct."""
+    omega_n2 = (2.0 * np.pi * _natural_frequencies(stiffness, engine)) ** 2  # (B, 6)
+    order_w = ORDERS * engine.speed_rad_s  # (K,)
+    gap = (
+        np.abs(omega_n2[:, :, None] - order_w**2)
+        + order_w * engine.mount_damping_s * omega_n2[:, :, None]
+    )
+    singular = gap <= _RESONANCE_GAP * order_w**2
+    if singular.any():
+        design, mode, order = (int(i) for i in np.argwhere(singular)[0])
+        f_n = np.sqrt(omega_n2[design, mode]) / (2 * np.pi)
+        f_order = order_w[order] / (2 * np.pi)
+        raise ValueError(
+            f"design {design}: natural frequency {f_n:.6g} Hz sits on engine order "
+            f"{ORDERS[order]} ({f_order:.6g} Hz) "
+            f"with mount_damping_s={engine.mount_damping_s!r}: the steady state is unbounded "
+            "(singular dynamic stiffness); add damping (mount_damping_s > 0), change the speed "
+            "or move the mounts"
+        )
 
 
 def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: EngineSpec) -> np.ndarray:
@@ -66,7 +112,11 @@ def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: EngineSp
         (k * w) ** 2 * engine.mass_matrix
     )
     forces = force_harmonics(lead, engine)
-    return np.linalg.solve(impedance, forces[..., None])[..., 0]
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # the caller checks finiteness
+            return np.linalg.solve(impedance, forces[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.full(forces.shape, np.nan + 0j)  # reported by the caller's finiteness check
 
 
 def _mount_harmonics(q_harmonics: np.ndarray, maps: np.ndarray) -> np.ndarray:
@@ -184,24 +234,28 @@ def _resolve_backend(backend: str | None) -> str:
 def _peaks(
     stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: EngineSpec, backend: str
 ) -> np.ndarray:
-    """D_i for a batch, by the compiled kernel or by NumPy; the same algorithm either way."""
-    if backend == "numba":
-        from . import _fast
+    """D_i for a batch, by the compiled kernel or by NumPy; the same algorithm either way.
 
-        cos_table, sin_table = _fast_tables()
-        return _fast.mount_peaks_kernel(
-            stiffness,
-            force_harmonics(lead, engine),
-            engine.mass_matrix,
-            maps,
-            engine.speed_rad_s,
-            engine.mount_damping_s,
-            cos_table,
-            sin_table,
-            _NEWTON_STEPS,
-        )
-    q_harmonics = _harmonic_solution(stiffness, lead, engine)
-    return _orbit_peaks(_mount_harmonics(q_harmonics, maps))
+    Overflow is not warned about here: the caller turns any non-finite peak into a ValueError.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        if backend == "numba":
+            from . import _fast
+
+            cos_table, sin_table = _fast_tables()
+            return _fast.mount_peaks_kernel(
+                stiffness,
+                force_harmonics(lead, engine),
+                engine.mass_matrix,
+                maps,
+                engine.speed_rad_s,
+                engine.mount_damping_s,
+                cos_table,
+                sin_table,
+                _NEWTON_STEPS,
+            )
+        q_harmonics = _harmonic_solution(stiffness, lead, engine)
+        return _orbit_peaks(_mount_harmonics(q_harmonics, maps))
 
 
 @cache
@@ -209,6 +263,18 @@ def _fast_tables() -> tuple[np.ndarray, np.ndarray]:
     m = np.arange(2 * MAX_ORDER + 1)
     angles = np.outer(m, 2.0 * np.pi * np.arange(_GRID) / _GRID)
     return np.cos(angles), np.sin(angles)
+
+
+def _check_finite(values: np.ndarray, what: str) -> None:
+    """No silent NaN or inf: say which design overflowed (or was singular) instead."""
+    finite = np.isfinite(values).reshape(values.shape[0], -1).all(axis=-1)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(
+            f"design {bad}: the {what} is not finite; the engine's forces or the dynamic "
+            "stiffness overflow or are singular for this design (check very large speeds, "
+            "masses or positions)"
+        )
 
 
 @dataclass(frozen=True)
@@ -221,14 +287,40 @@ class Evaluation:
     """D = max_i D_i, shape (B,)."""
     natural_frequencies_hz: np.ndarray | None
     """Six undamped natural frequencies per design, ascending, shape (B, 6), if asked for."""
+    rigid_body_modes: np.ndarray | None = None
+    """Which of those modes are rigid-body (near-zero) modes of a mechanism, shape (B, 6)."""
 
 
 def _natural_frequencies(stiffness: np.ndarray, engine: EngineSpec) -> np.ndarray:
-    chol_inv = np.linalg.inv(np.linalg.cholesky(engine.mass_matrix))
-    reduced = chol_inv @ stiffness @ chol_inv.T
-    reduced = 0.5 * (reduced + np.swapaxes(reduced, -1, -2))
+    chol_inv = cached(engine, "inverse_mass_cholesky", _inverse_mass_cholesky)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+        reduced = chol_inv @ stiffness @ chol_inv.T
+        reduced = 0.5 * (reduced + np.swapaxes(reduced, -1, -2))
+    _check_finite(reduced, "mass-normalised stiffness M^-1/2 K M^-T/2")
     eigenvalues = np.linalg.eigvalsh(reduced)
     return np.sqrt(np.clip(eigenvalues, 0.0, None)) / (2.0 * np.pi)
+
+
+def _inverse_mass_cholesky(engine: EngineSpec) -> np.ndarray:
+    return np.linalg.inv(np.linalg.cholesky(engine.mass_matrix))
+
+
+_RIGID_SHARE = 1e-9
+"""A mode with ω_n² below this share of the largest is a rigid-body mode (rounding level)."""
+
+
+def _rigid(frequencies: np.ndarray) -> np.ndarray:
+    squared = frequencies**2
+    return squared <= _RIGID_SHARE * squared.max(axis=-1, keepdims=True)
+
+
+def rigid_body_modes(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> np.ndarray:
+    """Which of the six modes (ascending frequency) are rigid-body modes, shape (..., 6).
+
+    Coincident or collinear mounts leave the block free to turn about a point or a line: such
+    modes have zero stiffness, and their "frequency" is rounding noise.
+    """
+    return _rigid(natural_frequencies(designs, engine))
 
 
 def evaluate(
@@ -252,15 +344,11 @@ def _evaluate_batch(
 ) -> Evaluation:
     stiffness, maps, lead = _system(batch, engine)
     peaks = _peaks(stiffness, maps, lead, engine, backend)
-    if not np.all(np.isfinite(peaks)):
-        bad = int(np.argwhere(~np.isfinite(peaks).all(axis=-1))[0, 0])
-        raise ValueError(
-            f"design {bad} of the batch has a singular dynamic stiffness K − k²ω²M + ikωC at an "
-            "engine order (an undamped resonance on an excitation order); add damping "
-            "(mount_damping_s > 0) or move the mounts"
-        )
-    frequencies = _natural_frequencies(stiffness, engine) if with_frequencies else None
-    return Evaluation(peaks, peaks.max(axis=-1), frequencies)
+    _check_finite(peaks, "peak displacement")
+    if not with_frequencies:
+        return Evaluation(peaks, peaks.max(axis=-1), None)
+    frequencies = _natural_frequencies(stiffness, engine)
+    return Evaluation(peaks, peaks.max(axis=-1), frequencies, _rigid(frequencies))
 
 
 def mount_peaks(
@@ -284,7 +372,7 @@ def peak_displacement(
 def natural_frequencies(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> np.ndarray:
     """The six undamped natural frequencies in Hz, ascending: shape (..., 6)."""
     batch, single = _as_batch(designs, engine)
-    stiffness, _, _ = _system(batch, engine)
+    stiffness, _, _ = _system(batch, engine, forced=False)
     frequencies = _natural_frequencies(stiffness, engine)
     return frequencies[0] if single else frequencies
 
@@ -359,6 +447,7 @@ def steady_state(design: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> Stead
         raise ValueError(f"design must have shape ({batch.shape[-1]},), got {batch.shape}")
     stiffness, maps, lead = _system(batch, engine)
     q_harmonics = _harmonic_solution(stiffness, lead, engine)
+    _check_finite(q_harmonics, "steady-state response")
     return SteadyStateResponse(
         design=batch[0].copy(),
         engine=engine,
