@@ -1,29 +1,15 @@
-"""Evaluate the paper's five Table 4 designs under MODEL.md's model and print them.
+"""Benchmark every registered optimiser on the same environment: tables and plots.
 
-This is the placeholder main job until the optimiser benchmark lands.
+    python experiments/compare.py [--optimizers aca,cmaes,...] [--budget 2000] [--seeds 5]
+        [--env mount_env/EngineMount-v0] [--out results/compare] [--workers N]
+        [--scheduler tcp://HOST:PORT] [--fresh]
+
+Finished runs are kept in OUT/runs.jsonl; a rerun skips them. See --help for every flag.
 """
 
-from __future__ import annotations
+import sys
 
-from mount_env import PAPER_DESIGNS, evaluate
-from mount_env.design import PAPER_TABLE_4_D_UM
-
-
-def main() -> None:
-    import numpy as np
-
-    names = list(PAPER_DESIGNS)
-    result = evaluate(np.stack([PAPER_DESIGNS[n] for n in names]))
-    print("| design | D_1 (µm) | D_2 (µm) | D_3 (µm) | D (µm) | paper D (µm) | f_1 (Hz) |")
-    print("|---|---|---|---|---|---|---|")
-    for i, name in enumerate(names):
-        peaks = result.mount_peaks_m[i] * 1e6
-        print(
-            f"| {name} | {peaks[0]:.2f} | {peaks[1]:.2f} | {peaks[2]:.2f} | "
-            f"{result.peak_m[i] * 1e6:.2f} | {PAPER_TABLE_4_D_UM[name]:.2f} | "
-            f"{result.natural_frequencies_hz[i, 0]:.3f} |"
-        )
-
+from optimizers.benchmark.comparison import main
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,0 +1,8 @@
+"""Benchmark machinery shared by the scripts in ``experiments/``: jobs, the run store, statistics,
+plots and reports. It lives in the installed package so that process-pool and Dask workers can
+import the job function wherever they run."""
+
+from .jobs import JobSpec, execute, run_job
+from .store import RunStore, atomic_write_text
+
+__all__ = ["JobSpec", "RunStore", "atomic_write_text", "execute", "run_job"]

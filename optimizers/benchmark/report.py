@@ -1,0 +1,165 @@
+"""Tables and plots of a comparison: results.md, results.csv, convergence.png and ecdf.png."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .stats import SummaryRow, best_so_far_matrix, group_by_optimizer, run_length_ecdf
+from .store import atomic_write_text
+
+__all__ = ["markdown_table", "plot_convergence", "plot_ecdf", "write_csv"]
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def _p_value(value: float | None) -> str:
+    if value is None:
+        return "—"
+    return f"{value:.2g}" if value >= 1e-3 else f"{value:.1e}"
+
+
+def markdown_table(rows: Sequence[SummaryRow], target_d_um: float) -> str:
+    """The comparison table, one row per optimiser, best first."""
+    lines = [
+        f"| optimiser | runs | median D (µm) [IQR] | best D (µm) | reached {target_d_um:.2f} µm "
+        "| median evals to target | wall time / run (s) | rank-sum p vs best |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row.optimizer} | {row.runs} | {row.median_d_um:.2f} "
+            f"[{row.q25_d_um:.2f}, {row.q75_d_um:.2f}] | {row.best_d_um:.2f} "
+            f"| {row.success_rate:.0%} | {_number(row.median_evals_to_target, 0)} "
+            f"| {row.median_wall_time_s:.2f} | {_p_value(row.p_value_vs_best)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(path: Path, rows: Sequence[SummaryRow], extra: Mapping[str, Any]) -> None:
+    """The same figures as the Markdown table, machine-readable, plus constant columns."""
+    buffer = io.StringIO()
+    fields = [*rows[0].as_dict(), *extra] if rows else list(extra)
+    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        values = {k: ("" if v is None else v) for k, v in row.as_dict().items()}
+        writer.writerow({**values, **extra})
+    atomic_write_text(path, buffer.getvalue())
+
+
+def _figure(width: float = 7.0, height: float = 4.5) -> tuple[Any, Any]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width, height), dpi=110)
+    FigureCanvasAgg(figure)
+    return figure, figure.add_subplot()
+
+
+def _save(figure: Any, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    figure.savefig(tmp)
+    tmp.replace(path)
+
+
+def plot_convergence(
+    path: Path,
+    records: Sequence[Mapping[str, Any]],
+    budget: int,
+    *,
+    best_known_um: float | None = None,
+    title: str = "",
+    label_of: Callable[[str, Sequence[Mapping[str, Any]]], str] | None = None,
+) -> None:
+    """Median best-so-far D against evaluations (log x) with the interquartile band."""
+    figure, axes = _figure()
+    evaluations = np.arange(1, budget + 1)
+    for name, runs in group_by_optimizer(records).items():
+        best = best_so_far_matrix(runs, budget)
+        with np.errstate(all="ignore"):
+            median = np.nanmedian(best, axis=0)
+            low, high = np.nanpercentile(best, [25, 75], axis=0)
+        label = label_of(name, runs) if label_of else f"{name} ({len(runs)} runs)"
+        (line,) = axes.plot(evaluations, median, label=label, lw=1.6)
+        axes.fill_between(evaluations, low, high, color=line.get_color(), alpha=0.18, lw=0)
+    if best_known_um is not None:
+        axes.axhline(
+            best_known_um, color="k", ls=":", lw=1, label=f"best known {best_known_um:.2f}"
+        )
+    axes.set_xscale("log")
+    axes.set_yscale("log")
+    axes.set_xlabel("objective evaluations")
+    axes.set_ylabel("best peak mount displacement D so far (µm)")
+    axes.set_title(title or "Convergence: median and interquartile range over seeds")
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    _save(figure, path)
+
+
+def plot_ecdf(
+    path: Path,
+    records: Sequence[Mapping[str, Any]],
+    targets: np.ndarray,
+    budget: int,
+    *,
+    title: str = "",
+) -> None:
+    """COCO-style run-length distribution: share of (run, target) pairs reached."""
+    figure, axes = _figure()
+    evaluations = np.arange(1, budget + 1)
+    for name, runs in group_by_optimizer(records).items():
+        axes.step(evaluations, run_length_ecdf(runs, targets, budget), where="post", label=name)
+    axes.set_xscale("log")
+    axes.set_ylim(0.0, 1.0)
+    axes.set_xlabel("objective evaluations")
+    axes.set_ylabel("fraction of (run, target) pairs reached")
+    axes.set_title(
+        title or f"{len(targets)} targets from {targets[0]:.0f} µm down to {targets[-1]:.2f} µm"
+    )
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=8, loc="upper left")
+    figure.tight_layout()
+    _save(figure, path)
+
+
+# --- general helpers for experiment scripts (appended) ---------------------------------------
+
+
+def regroup(
+    records: Sequence[Mapping[str, Any]], group_of: Callable[[Mapping[str, Any]], object]
+) -> list[dict[str, Any]]:
+    """Copies of the records with ``"optimizer"`` set to ``group_of(record)``.
+
+    The plots and summaries here group runs by optimiser; relabelling lets them group by anything
+    else (a parameter cell, a single run) without a second implementation of each.
+    """
+    return [{**record, "optimizer": str(group_of(record))} for record in records]
+
+
+def simple_markdown_table(
+    headers: Sequence[str], rows: Sequence[Sequence[Any]], *, right: Sequence[bool] | None = None
+) -> str:
+    """A plain Markdown table of preformatted cells; ``right`` marks right-aligned columns."""
+    if right is None:
+        right = [False] + [True] * (len(headers) - 1)
+    if len(right) != len(headers) or any(len(row) != len(headers) for row in rows):
+        raise ValueError(f"every row and the alignment need {len(headers)} cells")
+    lines = [
+        "| " + " | ".join(str(h) for h in headers) + " |",
+        "|" + "|".join("---:" if r else "---" for r in right) + "|",
+    ]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+__all__ += ["regroup", "simple_markdown_table"]

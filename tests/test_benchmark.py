@@ -1,0 +1,253 @@
+"""The comparison machinery: the run store, traces, statistics, outputs, resuming, SIGKILL, Dask."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from optimizers.benchmark import RunStore
+from optimizers.benchmark.comparison import ComparisonSettings, run
+from optimizers.benchmark.jobs import compress_trace, expand_trace
+from optimizers.benchmark.stats import evaluations_to_reach, summarize
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPARE = ROOT / "experiments" / "compare.py"
+
+
+def small_settings(out: Path, **overrides) -> ComparisonSettings:
+    values = {
+        "optimizers": ("random", "cmaes"),
+        "budget": 120,
+        "seeds": 2,
+        "env_id": "mount_env/EngineMount-v0",
+        "out": out,
+        "workers": 1,
+        "progress": False,
+    }
+    values.update(overrides)
+    return ComparisonSettings(**values)
+
+
+@given(st.lists(st.floats(1.0, 1e3), min_size=1, max_size=60))
+def test_trace_compression_is_lossless(values):
+    best = np.minimum.accumulate(np.array(values))
+    trace = compress_trace(best)
+    assert np.array_equal(expand_trace(trace, best.size), best)
+    assert len(trace) <= best.size
+    assert all(a[1] > b[1] for a, b in itertools.pairwise(trace[:-1]))
+
+
+def test_evaluations_to_reach_reads_the_first_crossing():
+    trace = [[1, 500.0], [7, 200.0], [40, 99.0], [100, 99.0]]
+    assert evaluations_to_reach(trace, 200.0) == 7
+    assert evaluations_to_reach(trace, 150.0) == 40
+    assert evaluations_to_reach(trace, 50.0) is None
+
+
+def test_store_repairs_a_torn_last_line_and_reports_it(tmp_path):
+    store = RunStore(tmp_path / "runs.jsonl")
+    store.append({"key": "a", "v": 1})
+    store.append({"key": "b", "v": 2})
+    with open(store.path, "a") as stream:
+        stream.write('{"key": "c", "v"')  # killed mid-write
+    records = store.load()
+    assert set(records) == {"a", "b"}
+    assert store.dropped_lines == [3]
+    assert store.path.read_text().count("\n") == 2
+    store.append({"key": "c", "v": 3})
+    assert set(store.load()) == {"a", "b", "c"} and store.dropped_lines == []
+
+
+def test_store_drops_a_corrupt_middle_line_and_keeps_the_first_duplicate(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    path.write_text('{"key": "a", "v": 1}\nnot json\n{"key": "a", "v": 2}\n')
+    store = RunStore(path)
+    assert store.load() == {"a": {"key": "a", "v": 1}}
+    assert store.dropped_lines == [2]
+
+
+def test_small_comparison_writes_consistent_outputs_and_a_rerun_runs_nothing(tmp_path):
+    out = tmp_path / "cmp"
+    first = run(small_settings(out))
+    assert first["ran"] == 4 and first["skipped"] == 0
+    for name in ("runs.jsonl", "results.md", "results.csv", "convergence.png", "ecdf.png"):
+        assert (out / name).stat().st_size > 0
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    assert len(records) == 4
+    assert {(r["optimizer"], r["seed"]) for r in records} == {
+        (o, s) for o in ("random", "cmaes") for s in (0, 1)
+    }
+    for record in records:
+        assert record["evaluations"] == 120
+        assert record["trace"][-1] == [120, record["best_D_um"]]
+        assert len(record["best_design"]) == 22
+    # The tables agree with the stored runs.
+    rows = summarize(records, first["target_d_um"])
+    with open(out / "results.csv") as stream:
+        table = {row["optimizer"]: row for row in csv.DictReader(stream)}
+    markdown = (out / "results.md").read_text()
+    for row in rows:
+        values = [r["best_D_um"] for r in records if r["optimizer"] == row.optimizer]
+        assert row.median_d_um == pytest.approx(np.median(values))
+        assert float(table[row.optimizer]["median_d_um"]) == pytest.approx(row.median_d_um)
+        assert float(table[row.optimizer]["best_d_um"]) == pytest.approx(min(values))
+        assert f"| {row.optimizer} | 2 | {row.median_d_um:.2f} " in markdown
+    # A rerun executes nothing and rewrites the same table.
+    second = run(small_settings(out))
+    assert second["ran"] == 0 and second["skipped"] == 4
+    assert second["table"] == first["table"]
+    assert (out / "runs.jsonl").read_text().splitlines() == lines
+    # --fresh starts over.
+    third = run(small_settings(out, fresh=True))
+    assert third["ran"] == 4
+
+
+def test_process_pool_gives_the_same_runs_as_serial(tmp_path):
+    serial = run(small_settings(tmp_path / "serial"))["records"]
+    pooled = run(small_settings(tmp_path / "pool", workers=2))["records"]
+    strip = ("wall_time_s",)
+    assert [{k: v for k, v in r.items() if k not in strip} for r in serial] == [
+        {k: v for k, v in r.items() if k not in strip} for r in pooled
+    ]
+
+
+def _compare_command(out: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        str(COMPARE),
+        "--optimizers",
+        "random,aca",
+        "--budget",
+        "400",
+        "--seeds",
+        "4",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(tmp_path):
+    out = tmp_path / "killed"
+    rng = np.random.default_rng(12)
+    kills = 0
+    for _attempt in range(40):
+        process = subprocess.Popen(
+            _compare_command(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT
+        )
+        try:
+            process.wait(timeout=float(rng.uniform(1.0, 4.0)))
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGKILL)
+            process.wait()
+            kills += 1
+            continue
+        assert process.returncode == 0, process.stderr.read().decode()
+        break
+    else:
+        pytest.fail("the comparison never finished")
+    assert kills >= 1
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]  # every line intact
+    keys = [r["key"] for r in records]
+    assert len(keys) == len(set(keys)) == 8
+    final = subprocess.run(_compare_command(out), capture_output=True, text=True, cwd=ROOT)
+    assert final.returncode == 0
+    assert "0 run(s) executed, 8 skipped" in final.stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.timeout(300)
+def test_dask_cluster_gives_the_same_runs_as_local(tmp_path):
+    dask = shutil.which("dask", path=os.path.dirname(sys.executable)) or shutil.which("dask")
+    if dask is None:
+        pytest.fail("the dask command line is not installed")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    scheduler = subprocess.Popen(
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        cwd=tmp_path,
+    )
+    try:
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=120)
+        remote = run(small_settings(tmp_path / "dask", scheduler=address))
+        local = run(small_settings(tmp_path / "local"))
+    finally:
+        worker.terminate()
+        scheduler.terminate()
+        for process in (worker, scheduler):
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+    assert remote["ran"] == 4
+    strip = ("wall_time_s",)
+    assert [{k: v for k, v in r.items() if k not in strip} for r in remote["records"]] == [
+        {k: v for k, v in r.items() if k not in strip} for r in local["records"]
+    ]
+
+
+def test_command_line_errors_exit_2(tmp_path):
+    for flags, message in [
+        (["--optimizers", "aca,nope"], "known: "),
+        (["--budget", "0"], "--budget must be an integer >= 1"),
+        (["--env", "mount_env/Nope-v0"], "known: mount_env/EngineMount-v0"),
+        (["--env", "mount_env/EngineMountRefine-v0"], "not a one-step design environment"),
+    ]:
+        result = subprocess.run(
+            [sys.executable, str(COMPARE), "--out", str(tmp_path), *flags],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
+        assert result.returncode == 2, flags
+        assert message in result.stderr, (flags, result.stderr)
+    help_text = subprocess.run(
+        [sys.executable, str(COMPARE), "--help"], capture_output=True, text=True, cwd=ROOT
+    ).stdout
+    for flag in (
+        "--optimizers",
+        "--budget",
+        "--seeds",
+        "--env",
+        "--out",
+        "--workers",
+        "--scheduler",
+        "--fresh",
+    ):
+        assert flag in help_text
