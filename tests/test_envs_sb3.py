@@ -1,9 +1,6 @@
-"""Stable-Baselines3 learns on EngineMount-v0, and the README section's examples run."""
+"""Stable-Baselines3 learns on EngineMount-v0."""
 
 from __future__ import annotations
-
-import re
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -11,9 +8,8 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-import mount_env
+import mount_env  # noqa: F401  (registers the environments)
 
-README_SECTION = Path(mount_env.__file__).parent / "envs" / "README_SECTION.md"
 EVAL_SEED, EVAL_EPISODES = 123, 200
 
 
@@ -53,20 +49,3 @@ def test_ppo_beats_a_uniformly_random_policy():
     uniform = mean_reward(np.random.default_rng(EVAL_SEED).uniform(-1, 1, (EVAL_EPISODES, 22)))
     assert trained > uniform and deterministic > uniform
     assert trained > untrained + 50.0  # it learnt, not merely started near the box centre
-
-
-def _python_blocks(text: str) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", text, flags=re.DOTALL)
-
-
-@pytest.mark.timeout(120)
-def test_readme_section_examples_run(capsys):
-    blocks = _python_blocks(README_SECTION.read_text(encoding="utf-8"))
-    assert len(blocks) == 3
-    sb3 = blocks[-1]
-    assert len([line for line in sb3.splitlines() if line.strip()]) <= 12
-    for block in blocks:
-        # Keep the training example short here; it is the same code with fewer steps.
-        code = re.sub(r"total_timesteps=[\d_]+", "total_timesteps=256", block)
-        exec(compile(code, str(README_SECTION), "exec"), {"__name__": "readme"})
-    assert "PPO design: D =" in capsys.readouterr().out

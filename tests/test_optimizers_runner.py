@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -337,28 +336,3 @@ def test_run_on_the_real_environment(name, monkeypatch):
     _, reward, *_, info = env.step(result.best_x.astype(np.float32))
     assert result.best_value == pytest.approx(-reward, rel=1e-5)
     assert info["D_um"] == pytest.approx(result.best_value, rel=1e-5)
-
-
-# --- the README section ---------------------------------------------------------------------
-
-
-def _readme_blocks() -> list[str]:
-    text = (ROOT / "optimizers" / "README_SECTION.md").read_text()
-    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
-
-
-@pytest.mark.parametrize("index", range(len(_readme_blocks())))
-def test_readme_examples_run(index, scratch_registry):
-    code = _readme_blocks()[index]
-    if "mount_env" in code:
-        _real_env()
-    namespace: dict[str, Any] = {}
-    exec(compile(code, f"README_SECTION.md block {index}", "exec"), namespace)
-    assert namespace["result"].evaluations > 0
-
-
-def test_readme_table_matches_the_registry():
-    text = (ROOT / "optimizers" / "README_SECTION.md").read_text()
-    for name in ALL:
-        info = optimizers.available()[name]
-        assert f"| `{name}`" in text and info.description in text and info.kind in text

@@ -1,0 +1,50 @@
+"""The README's examples run as written, and its optimiser table matches the registry."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import optimizers
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README, flags=re.DOTALL)
+
+
+@pytest.mark.timeout(300)
+def test_every_python_example_in_the_readme_runs():
+    blocks = python_blocks()
+    assert len(blocks) >= 6
+    # The SB3 example trains for 20k steps; the same code with fewer steps keeps this test short.
+    script = "\n\n".join(
+        re.sub(r"total_timesteps=[\d_]+", "total_timesteps=256", block) for block in blocks
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=280
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "PPO design: D =" in result.stdout
+
+
+def test_the_sb3_example_is_ten_lines():
+    sb3 = next(block for block in python_blocks() if "stable_baselines3" in block)
+    assert len([line for line in sb3.splitlines() if line.strip()]) <= 12
+
+
+def test_readme_optimiser_table_matches_the_registry():
+    for name, info in optimizers.available().items():
+        if name == "hill-climb":  # the example plugin, when it happens to be installed
+            continue
+        assert f"| `{name}`" in README and info.description in README and info.kind in README
+
+
+def test_quickstart_is_exactly_the_two_make_commands():
+    quickstart = README.split("## Quickstart", 1)[1].split("##", 1)[0]
+    commands = re.findall(r"```sh\n(.*?)```", quickstart, flags=re.DOTALL)[0].strip().splitlines()
+    assert [line.split("#")[0].strip() for line in commands] == ["make compare", "make test"]
