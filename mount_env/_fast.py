@@ -101,13 +101,14 @@ def _mount_peaks(
     forces: np.ndarray,
     mass: np.ndarray,
     maps: np.ndarray,
-    omega: float,
-    beta: float,
+    omega: np.ndarray,
+    beta: np.ndarray,
     cos_table: np.ndarray,
     sin_table: np.ndarray,
     newton_steps: int,
 ) -> np.ndarray:
-    """D_i for every design: stiffness (B, 6, 6), forces F_k (B, K, 6), maps T_i (B, n_m, 3, 6).
+    """D_i for every design: stiffness (B, 6, 6), forces F_k (B, K, 6), mass (B, 6, 6), maps T_i
+    (B, n_m, 3, 6), ω and β_d (B,); the last three may be broadcast views of one engine.
 
     A design whose impedance matrix is exactly singular gets NaN peaks; the caller reports it.
     """
@@ -119,11 +120,11 @@ def _mount_peaks(
         q = np.empty((n_orders, 6), dtype=np.complex128)
         singular = False
         for k in range(n_orders):
-            kw = (k + 1) * omega
-            factor = complex(1.0, kw * beta)
+            kw = (k + 1) * omega[b]
+            factor = complex(1.0, kw * beta[b])
             for r in range(6):
                 for c in range(6):
-                    augmented[r, c] = factor * stiffness[b, r, c] - kw * kw * mass[r, c]
+                    augmented[r, c] = factor * stiffness[b, r, c] - kw * kw * mass[b, r, c]
                 augmented[r, 6] = forces[b, k, r]
             if not _solve_in_place(augmented, 6):
                 singular = True

@@ -6,6 +6,10 @@ coefficients by FFT, and the RK45 reference integrates it directly, so the two s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import replace
+from functools import lru_cache
+
 import numpy as np
 
 from .engine import EngineSpec, cached
@@ -122,21 +126,109 @@ def _harmonic_basis(engine: EngineSpec) -> tuple[np.ndarray, np.ndarray, np.ndar
     return mean, base, cos_part, sin_part
 
 
-def force_harmonics(lead_angles_deg: np.ndarray, engine: EngineSpec) -> np.ndarray:
-    """Complex harmonics F_k, k = 1..MAX_ORDER, of f(t) = Re Σ F_k e^{ikωt}: shape (..., K, 6)."""
-    lead = _lead_angles(lead_angles_deg, engine)
-    base, parts = cached(engine, "force_harmonics", _force_parts)
+_SCALES = ("rotating_mass_kg", "reciprocating_mass_kg", "piston_mass_kg", "gas_pressure_pa")
+"""The force is linear in ω²·m_rot, ω²·m_rec, ω²·m_p, p_gas and (balance) ω²·U_b."""
+
+
+def _scale_coefficients(engines: Sequence[EngineSpec]) -> tuple[np.ndarray, np.ndarray]:
+    """Per engine: (ω² m_rot, ω² m_rec, ω² m_p, p_gas), shape (B, 4), and ω² U_b, shape (B,)."""
+    rows = np.array(
+        [
+            (
+                e.speed_rad_s,
+                e.rotating_mass_kg,
+                e.reciprocating_mass_kg,
+                e.piston_mass_kg,
+                e.gas_pressure_pa,
+                e.balance_mass_radius_kg_m,
+            )
+            for e in engines
+        ]
+    )
+    w2 = rows[:, 0] ** 2
+    scales = np.column_stack([w2 * rows[:, 1], w2 * rows[:, 2], w2 * rows[:, 3], rows[:, 4]])
+    return scales, w2 * rows[:, 5]
+
+
+def _geometry(engine: EngineSpec) -> tuple:
+    """What the unit force parts depend on: everything in the force but its scale parameters."""
+    return (
+        engine.n_cylinders,
+        engine.crank_phases_deg,
+        engine.cylinder_pitch_m,
+        engine.crank_radius_m,
+        engine.rod_length_m,
+        engine.bore_m,
+    )
+
+
+@lru_cache(maxsize=32)
+def _unit_parts(geometry: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Harmonics of the force per unit of each scale parameter, from the one force function.
+
+    Returns (parts (4, K, 6) for ω² m_rot, ω² m_rec, ω² m_p and p_gas; balance parts
+    (2 n_cyl, K, 6) per unit ω² U_b for cos α_j and sin α_j). The FFT of the time-domain force at
+    a few valid engines, differenced, isolates each part: the force is linear in each scale.
+    """
+    n, phases, pitch, r, rod, bore = geometry
+    unit = {name: 1.0 for name in _SCALES} | {"gas_pressure_pa": 0.0}
+    reference = EngineSpec(
+        n_cylinders=n,
+        crank_phases_deg=phases,
+        cylinder_pitch_m=pitch,
+        crank_radius_m=r,
+        rod_length_m=rod,
+        bore_m=bore,
+        speed_rad_s=1.0,
+        balance_mass_radius_kg_m=1.0,
+        **unit,
+    )
+    _, base, cos_part, sin_part = _harmonic_basis(reference)
+    parts = np.stack(
+        [
+            _harmonic_basis(replace(reference, **{name: unit[name] + 1.0}))[1] - base
+            for name in _SCALES
+        ]
+    )
+    balance = np.concatenate([cos_part, sin_part])
+    parts.setflags(write=False)
+    balance.setflags(write=False)
+    return parts, balance
+
+
+def force_harmonics(
+    lead_angles_deg: np.ndarray, engine: EngineSpec | Sequence[EngineSpec]
+) -> np.ndarray:
+    """Complex harmonics F_k, k = 1..MAX_ORDER, of f(t) = Re Σ F_k e^{ikωt}: shape (..., K, 6).
+
+    ``engine`` is one engine, or one per design (a sequence as long as the batch) sharing a crank
+    geometry. Either way every design's harmonics come from the same sums in the same order, so
+    a design gives the same bits alone, in a batch, or beside other engines.
+    """
+    engines = (engine,) if isinstance(engine, EngineSpec) else tuple(engine)
+    first = engines[0]
+    lead = _lead_angles(lead_angles_deg, first)
+    if len(engines) > 1 and (lead.ndim != 2 or len(engines) != lead.shape[0]):
+        raise ValueError(
+            f"engine: a sequence of engines needs one engine per design; got {len(engines)} "
+            f"engines for lead angles of shape {lead.shape}"
+        )
+    geometry = _geometry(first)
+    if any(_geometry(e) != geometry for e in engines[1:]):
+        raise ValueError(
+            "engine: engines evaluated in one batch must share n_cylinders, crank_phases_deg, "
+            "cylinder_pitch_m, crank_radius_m, rod_length_m and bore_m"
+        )
+    parts, balance = _unit_parts(geometry)
+    scales, balance_scale = _scale_coefficients(engines)
+    if len(engines) == 1:
+        scales, balance_scale = scales[0], balance_scale[0]
     # einsum's own loops rather than a BLAS product: a design's harmonics then do not depend, to
     # the last bit, on the batch it is evaluated in.
     trig = np.concatenate([np.cos(lead), np.sin(lead)], axis=-1)  # (..., 2 n_cyl)
-    return base + np.einsum("...j,jkc->...kc", trig, parts)
-
-
-def _force_parts(engine: EngineSpec) -> tuple[np.ndarray, np.ndarray]:
-    _, base, cos_part, sin_part = cached(engine, "harmonic_basis", _harmonic_basis)
-    parts = np.concatenate([cos_part, sin_part])  # (2 n_cyl, K, 6)
-    parts.setflags(write=False)
-    return base, parts
+    forces = np.einsum("...j,jkc->...kc", scales, parts)
+    leads = np.einsum("...j,jkc->...kc", trig, balance)
+    return forces + np.asarray(balance_scale)[..., None, None] * leads
 
 
 def force_mean(engine: EngineSpec) -> np.ndarray:

@@ -7,6 +7,7 @@ equation of motion, built from the same force function and mount matrices, and e
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -41,9 +42,89 @@ def _design_size(engine: EngineSpec, n_mounts: int = 3) -> int:
     return 6 * n_mounts + engine.n_cylinders
 
 
-def _as_batch(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, bool]:
+@dataclass(frozen=True)
+class _Engines:
+    """What the solver reads from the engine: one shared engine, or one engine per design.
+
+    Shared values are scalars or single matrices and per-design values carry a leading batch axis;
+    both broadcast through the same formulas, so a design gets the same bits either way.
+    """
+
+    specs: EngineSpec | tuple[EngineSpec, ...]
+    first: EngineSpec
+    omega: np.ndarray
+    """ω, shape () or (B,)."""
+    beta: np.ndarray
+    """β_d, shape () or (B,)."""
+    stiffness: np.ndarray
+    """Local mount stiffness (k_x, k_y, k_z), shape (3,) or (B, 1, 1, 3)."""
+    mass: np.ndarray
+    """M, shape (6, 6) or (B, 6, 6)."""
+    mass_chol_inv: np.ndarray
+    """L⁻¹ with M = L Lᵀ, shape (6, 6) or (B, 6, 6)."""
+
+    @staticmethod
+    def rows(value: np.ndarray) -> np.ndarray:
+        """A scalar field as a per-design column (B, 1), or (1, 1) when shared."""
+        return np.reshape(value, (-1, 1))
+
+
+def _shared_engine(engine: EngineSpec) -> _Engines:
+    return _Engines(
+        specs=engine,
+        first=engine,
+        omega=np.float64(engine.speed_rad_s),
+        beta=np.float64(engine.mount_damping_s),
+        stiffness=np.asarray(engine.mount_stiffness_n_m),
+        mass=engine.mass_matrix,
+        mass_chol_inv=np.linalg.inv(np.linalg.cholesky(engine.mass_matrix)),
+    )
+
+
+def _engines(engine: EngineSpec | Sequence[EngineSpec], n: int) -> _Engines:
+    if isinstance(engine, EngineSpec):
+        return cached(engine, "solver_view", _shared_engine)
+    specs = tuple(engine)
+    if len(specs) != n:
+        raise ValueError(
+            f"engine: a sequence of engines needs one engine per design ({n}), got {len(specs)}"
+        )
+    masses = np.stack([e.mass_matrix for e in specs])
+    return _Engines(
+        specs=specs,
+        first=specs[0],
+        omega=np.array([e.speed_rad_s for e in specs]),
+        beta=np.array([e.mount_damping_s for e in specs]),
+        stiffness=np.array([e.mount_stiffness_n_m for e in specs])[:, None, None, :],
+        mass=masses,
+        mass_chol_inv=np.linalg.inv(np.linalg.cholesky(masses)),
+    )
+
+
+def _first_engine(engine: object) -> EngineSpec:
+    if isinstance(engine, EngineSpec):
+        return engine
+    if isinstance(engine, Sequence) and engine and all(isinstance(e, EngineSpec) for e in engine):
+        n_cylinders = {e.n_cylinders for e in engine}
+        if len(n_cylinders) > 1:
+            raise ValueError(
+                f"engine: engines in one batch must share n_cylinders, got {sorted(n_cylinders)}"
+            )
+        return engine[0]
+    raise ValueError(
+        "engine must be an EngineSpec or a non-empty sequence of EngineSpec (one per design), "
+        f"got {type(engine).__name__}"
+    )
+
+
+def _single_engine(engine: object) -> EngineSpec:
     if not isinstance(engine, EngineSpec):
         raise ValueError(f"engine must be an EngineSpec, got {type(engine).__name__}")
+    return engine
+
+
+def _as_batch(designs: np.ndarray, engine: object) -> tuple[np.ndarray, bool]:
+    engine = _first_engine(engine)
     array = np.asarray(designs, dtype=float)
     size = array.shape[-1] if array.ndim in (1, 2) else _design_size(engine)
     if (size - engine.n_cylinders) < 6 or (size - engine.n_cylinders) % 6:
@@ -53,24 +134,25 @@ def _as_batch(designs: np.ndarray, engine: EngineSpec) -> tuple[np.ndarray, bool
 
 
 def _system(
-    designs: np.ndarray, engine: EngineSpec, *, forced: bool = True
+    designs: np.ndarray, engine: _Engines, *, forced: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stiffness K (B, 6, 6), kinematic maps T (B, n_m, 3, 6) and lead angles (B, n_cyl).
 
     ``forced`` callers solve the forced response and need a non-singular dynamic stiffness.
     """
-    positions, angles, lead = split_design(designs, engine.n_cylinders)
+    positions, angles, lead = split_design(designs, engine.first.n_cylinders)
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
-        stiffness, maps = mount_matrices(positions, angles, engine.mount_stiffness_n_m)
+        stiffness, maps = mount_matrices(positions, angles, engine.stiffness)
     finite = np.isfinite(stiffness).all(axis=(-1, -2))
     if not finite.all():
         bad = int(np.flatnonzero(~finite)[0])
         raise ValueError(
             f"design {bad}: the stiffness matrix K overflows for mount positions "
             f"{positions[bad].tolist()} m with mount_stiffness_n_m="
-            f"{list(engine.mount_stiffness_n_m)}; K = Σ k r² must stay below 1.8e308"
+            f"{np.reshape(engine.stiffness, (-1, 3))[min(bad, np.size(engine.stiffness) // 3 - 1)]}"
+            "; K = Σ k r² must stay below 1.8e308"
         )
-    if forced and engine.mount_damping_s * engine.speed_rad_s < _RESONANCE_DAMPING:
+    if forced and np.min(engine.beta * engine.omega) < _RESONANCE_DAMPING:
         _check_resonance(stiffness, engine)
     return stiffness, maps, lead
 
@@ -81,37 +163,36 @@ _RESONANCE_GAP = 1e-9
 """|ω_n² − (kω)²| + kω β_d ω_n² below this share of (kω)² counts as singular."""
 
 
-def _check_resonance(stiffness: np.ndarray, engine: EngineSpec) -> None:
+def _check_resonance(stiffness: np.ndarray, engine: _Engines) -> None:
     """Refuse designs whose dynamic stiffness is singular: an (almost) undamped natural
     frequency exactly on an engine order. Near, not on, the answer is large and correct."""
     omega_n2 = (2.0 * np.pi * _natural_frequencies(stiffness, engine)) ** 2  # (B, 6)
-    order_w = ORDERS * engine.speed_rad_s  # (K,)
-    gap = (
-        np.abs(omega_n2[:, :, None] - order_w**2)
-        + order_w * engine.mount_damping_s * omega_n2[:, :, None]
-    )
+    order_w = (ORDERS * engine.rows(engine.omega))[:, None, :]  # (B or 1, 1, K)
+    beta = engine.rows(engine.beta)[:, :, None]
+    gap = np.abs(omega_n2[:, :, None] - order_w**2) + order_w * beta * omega_n2[:, :, None]
     singular = gap <= _RESONANCE_GAP * order_w**2
     if singular.any():
         design, mode, order = (int(i) for i in np.argwhere(singular)[0])
+        row = min(design, order_w.shape[0] - 1)
         f_n = np.sqrt(omega_n2[design, mode]) / (2 * np.pi)
-        f_order = order_w[order] / (2 * np.pi)
+        f_order = order_w[row, 0, order] / (2 * np.pi)
         raise ValueError(
             f"design {design}: natural frequency {f_n:.6g} Hz sits on engine order "
             f"{ORDERS[order]} ({f_order:.6g} Hz) "
-            f"with mount_damping_s={engine.mount_damping_s!r}: the steady state is unbounded "
+            f"with mount_damping_s={float(engine.rows(engine.beta)[row, 0])!r}: the steady state "
+            "is unbounded "
             "(singular dynamic stiffness); add damping (mount_damping_s > 0), change the speed "
             "or move the mounts"
         )
 
 
-def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: EngineSpec) -> np.ndarray:
+def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: _Engines) -> np.ndarray:
     """Q_k = (K − k²ω²M + ikωC)⁻¹ F_k for every design and order: shape (B, K, 6)."""
-    w = engine.speed_rad_s
-    k = ORDERS[:, None, None]
-    impedance = (1.0 + 1j * k * w * engine.mount_damping_s) * stiffness[:, None] - (
-        (k * w) ** 2 * engine.mass_matrix
-    )
-    forces = force_harmonics(lead, engine)
+    kw = (ORDERS * engine.rows(engine.omega))[..., None, None]  # (B or 1, K, 1, 1)
+    beta = engine.rows(engine.beta)[..., None, None]
+    mass = engine.mass if engine.mass.ndim == 2 else engine.mass[:, None]
+    impedance = (1.0 + 1j * kw * beta) * stiffness[:, None] - kw**2 * mass
+    forces = force_harmonics(lead, engine.specs)
     try:
         with np.errstate(over="ignore", invalid="ignore"):  # the caller checks finiteness
             return np.linalg.solve(impedance, forces[..., None])[..., 0]
@@ -232,7 +313,7 @@ def _resolve_backend(backend: str | None) -> str:
 
 
 def _peaks(
-    stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: EngineSpec, backend: str
+    stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: _Engines, backend: str
 ) -> np.ndarray:
     """D_i for a batch, by the compiled kernel or by NumPy; the same algorithm either way.
 
@@ -243,13 +324,14 @@ def _peaks(
             from . import _fast
 
             cos_table, sin_table = _fast_tables()
+            n = stiffness.shape[0]
             return _fast.mount_peaks_kernel(
                 stiffness,
-                force_harmonics(lead, engine),
-                engine.mass_matrix,
+                force_harmonics(lead, engine.specs),
+                np.broadcast_to(engine.mass, (n, 6, 6)),
                 maps,
-                engine.speed_rad_s,
-                engine.mount_damping_s,
+                np.broadcast_to(engine.omega, (n,)),
+                np.broadcast_to(engine.beta, (n,)),
                 cos_table,
                 sin_table,
                 _NEWTON_STEPS,
@@ -291,18 +373,14 @@ class Evaluation:
     """Which of those modes are rigid-body (near-zero) modes of a mechanism, shape (B, 6)."""
 
 
-def _natural_frequencies(stiffness: np.ndarray, engine: EngineSpec) -> np.ndarray:
-    chol_inv = cached(engine, "inverse_mass_cholesky", _inverse_mass_cholesky)
+def _natural_frequencies(stiffness: np.ndarray, engine: _Engines) -> np.ndarray:
+    chol_inv = engine.mass_chol_inv
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
-        reduced = chol_inv @ stiffness @ chol_inv.T
+        reduced = chol_inv @ stiffness @ np.swapaxes(chol_inv, -1, -2)
         reduced = 0.5 * (reduced + np.swapaxes(reduced, -1, -2))
     _check_finite(reduced, "mass-normalised stiffness M^-1/2 K M^-T/2")
     eigenvalues = np.linalg.eigvalsh(reduced)
     return np.sqrt(np.clip(eigenvalues, 0.0, None)) / (2.0 * np.pi)
-
-
-def _inverse_mass_cholesky(engine: EngineSpec) -> np.ndarray:
-    return np.linalg.inv(np.linalg.cholesky(engine.mass_matrix))
 
 
 _RIGID_SHARE = 1e-9
@@ -314,7 +392,9 @@ def _rigid(frequencies: np.ndarray) -> np.ndarray:
     return squared <= _RIGID_SHARE * squared.max(axis=-1, keepdims=True)
 
 
-def rigid_body_modes(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> np.ndarray:
+def rigid_body_modes(
+    designs: np.ndarray, engine: EngineSpec | Sequence[EngineSpec] = PAPER_ENGINE
+) -> np.ndarray:
     """Which of the six modes (ascending frequency) are rigid-body modes, shape (..., 6).
 
     Coincident or collinear mounts leave the block free to turn about a point or a line: such
@@ -325,23 +405,30 @@ def rigid_body_modes(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> 
 
 def evaluate(
     designs: np.ndarray,
-    engine: EngineSpec = PAPER_ENGINE,
+    engine: EngineSpec | Sequence[EngineSpec] = PAPER_ENGINE,
     *,
     with_frequencies: bool = True,
     backend: str | None = None,
 ) -> Evaluation:
     """Evaluate a batch (B, d) of physical designs in one vectorised pass.
 
-    ``backend`` is "numba" (the compiled kernel), "numpy", or "auto"/None (numba when it imports,
-    overridable with $MOUNT_ENV_BACKEND). Both give the same numbers to about 1e-13.
+    ``engine`` is one engine for the whole batch or a sequence with one engine per design (they
+    must share the crank geometry: cylinders, phases, pitch, crank radius, rod and bore), still
+    evaluated in one pass. ``backend`` is "numba" (the compiled kernel), "numpy", or
+    "auto"/None (numba when it imports, overridable with $MOUNT_ENV_BACKEND). Both give the same
+    numbers to about 1e-13.
     """
     batch, _ = _as_batch(designs, engine)
     return _evaluate_batch(batch, engine, with_frequencies, _resolve_backend(backend))
 
 
 def _evaluate_batch(
-    batch: np.ndarray, engine: EngineSpec, with_frequencies: bool, backend: str
+    batch: np.ndarray,
+    engine: EngineSpec | Sequence[EngineSpec],
+    with_frequencies: bool,
+    backend: str,
 ) -> Evaluation:
+    engine = _engines(engine, batch.shape[0])
     stiffness, maps, lead = _system(batch, engine)
     peaks = _peaks(stiffness, maps, lead, engine, backend)
     _check_finite(peaks, "peak displacement")
@@ -352,7 +439,10 @@ def _evaluate_batch(
 
 
 def mount_peaks(
-    designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE, *, backend: str | None = None
+    designs: np.ndarray,
+    engine: EngineSpec | Sequence[EngineSpec] = PAPER_ENGINE,
+    *,
+    backend: str | None = None,
 ) -> np.ndarray:
     """Peak displacement D_i of each mount over one revolution, in metres: shape (..., n_mounts)."""
     batch, single = _as_batch(designs, engine)
@@ -361,7 +451,10 @@ def mount_peaks(
 
 
 def peak_displacement(
-    designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE, *, backend: str | None = None
+    designs: np.ndarray,
+    engine: EngineSpec | Sequence[EngineSpec] = PAPER_ENGINE,
+    *,
+    backend: str | None = None,
 ) -> float | np.ndarray:
     """D = max_i D_i in metres: a float for one design (d,), an array (B,) for a batch (B, d)."""
     batch, single = _as_batch(designs, engine)
@@ -369,11 +462,14 @@ def peak_displacement(
     return float(peak[0]) if single else peak
 
 
-def natural_frequencies(designs: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> np.ndarray:
+def natural_frequencies(
+    designs: np.ndarray, engine: EngineSpec | Sequence[EngineSpec] = PAPER_ENGINE
+) -> np.ndarray:
     """The six undamped natural frequencies in Hz, ascending: shape (..., 6)."""
     batch, single = _as_batch(designs, engine)
-    stiffness, _, _ = _system(batch, engine, forced=False)
-    frequencies = _natural_frequencies(stiffness, engine)
+    engines = _engines(engine, batch.shape[0])
+    stiffness, _, _ = _system(batch, engines, forced=False)
+    frequencies = _natural_frequencies(stiffness, engines)
     return frequencies[0] if single else frequencies
 
 
@@ -442,11 +538,13 @@ class SteadyStateResponse:
 
 def steady_state(design: np.ndarray, engine: EngineSpec = PAPER_ENGINE) -> SteadyStateResponse:
     """The harmonic steady-state response of one physical design."""
+    engine = _single_engine(engine)
     batch, single = _as_batch(design, engine)
     if not single:
         raise ValueError(f"design must have shape ({batch.shape[-1]},), got {batch.shape}")
-    stiffness, maps, lead = _system(batch, engine)
-    q_harmonics = _harmonic_solution(stiffness, lead, engine)
+    engines = _engines(engine, 1)
+    stiffness, maps, lead = _system(batch, engines)
+    q_harmonics = _harmonic_solution(stiffness, lead, engines)
     _check_finite(q_harmonics, "steady-state response")
     return SteadyStateResponse(
         design=batch[0].copy(),
@@ -506,6 +604,7 @@ def simulate_rk45(
     same dynamic excitation the harmonic solver uses. Histories are sampled at ``t_eval`` or, by
     default, ``samples_per_period`` times per revolution from the integrator's dense output.
     """
+    engine = _single_engine(engine)
     batch, single = _as_batch(design, engine)
     if not single:
         raise ValueError(f"design must have shape ({batch.shape[-1]},), got {batch.shape}")
@@ -521,7 +620,7 @@ def simulate_rk45(
             raise ValueError(
                 f"initial_state must be a finite array (q, q_dot) of shape (12,), got {y0!r}"
             )
-    stiffness, maps, lead = _system(batch, engine)
+    stiffness, maps, lead = _system(batch, _engines(engine, 1))
     stiffness, maps, lead = stiffness[0], maps[0], lead[0]
     damping = engine.mount_damping_s * stiffness
     mass_inv = np.linalg.inv(engine.mass_matrix)

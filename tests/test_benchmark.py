@@ -116,15 +116,6 @@ def test_small_comparison_writes_consistent_outputs_and_a_rerun_runs_nothing(tmp
     assert third["ran"] == 4
 
 
-def test_process_pool_gives_the_same_runs_as_serial(tmp_path):
-    serial = run(small_settings(tmp_path / "serial"))["records"]
-    pooled = run(small_settings(tmp_path / "pool", workers=2))["records"]
-    strip = ("wall_time_s",)
-    assert [{k: v for k, v in r.items() if k not in strip} for r in serial] == [
-        {k: v for k, v in r.items() if k not in strip} for r in pooled
-    ]
-
-
 def _compare_command(out: Path, *extra: str) -> list[str]:
     return [
         sys.executable,
@@ -179,8 +170,21 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-@pytest.mark.timeout(300)
-def test_dask_cluster_gives_the_same_runs_as_local(tmp_path):
+def _without_wall_time(records):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
+
+
+@pytest.mark.timeout(600)
+def test_every_optimiser_is_bit_identical_serially_on_a_pool_and_on_dask(tmp_path):
+    import optimizers
+
+    names = tuple(optimizers.available())
+    assert {"aca", "aca-sym", "cmaes", "random", "de", "ppo", "sac"} <= set(names)
+    settings = {"optimizers": names, "budget": 64, "seeds": 1}
+    serial = run(small_settings(tmp_path / "serial", **settings))["records"]
+    pooled = run(small_settings(tmp_path / "pool", workers=2, **settings))["records"]
+    assert _without_wall_time(pooled) == _without_wall_time(serial)
+
     dask = shutil.which("dask", path=os.path.dirname(sys.executable)) or shutil.which("dask")
     if dask is None:
         pytest.fail("the dask command line is not installed")
@@ -205,8 +209,7 @@ def test_dask_cluster_gives_the_same_runs_as_local(tmp_path):
 
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(2, timeout=120)
-        remote = run(small_settings(tmp_path / "dask", scheduler=address))
-        local = run(small_settings(tmp_path / "local"))
+        remote = run(small_settings(tmp_path / "dask", scheduler=address, **settings))
     finally:
         worker.terminate()
         scheduler.terminate()
@@ -215,11 +218,11 @@ def test_dask_cluster_gives_the_same_runs_as_local(tmp_path):
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
-    assert remote["ran"] == 4
-    strip = ("wall_time_s",)
-    assert [{k: v for k, v in r.items() if k not in strip} for r in remote["records"]] == [
-        {k: v for k, v in r.items() if k not in strip} for r in local["records"]
-    ]
+    assert remote["ran"] == len(names)
+    assert _without_wall_time(remote["records"]) == _without_wall_time(serial)
+    # Different seeds do give different runs: the comparison above could fail.
+    other = run(small_settings(tmp_path / "other", optimizers=("random",), seeds=2, budget=64))
+    assert other["records"][0]["best_D_um"] != other["records"][1]["best_D_um"]
 
 
 def test_command_line_errors_exit_2(tmp_path):

@@ -564,19 +564,13 @@ def test_vector_step_is_one_batched_evaluation(env_id, monkeypatch):
         assert calls == [16 if truncating else 8]  # the autoreset starts share the call
 
 
-def test_randomized_vector_step_makes_one_call_per_distinct_engine(monkeypatch):
-    fixed = EngineRanges(**{name: (1.0, 1.0) for name in EngineRanges.names()})
-    envs = _make_vec(RANDOMIZED, 8, "vector_entry_point", ranges=fixed)
+def test_randomized_vector_step_makes_one_call_for_all_engines(monkeypatch):
+    envs = _make_vec(RANDOMIZED, 8, "vector_entry_point")
     envs.reset(seed=0)
+    assert len(set(envs.unwrapped.engines)) == 8
     calls = _count_evaluations(monkeypatch)
     envs.step(np.zeros((8, 22)))
     assert calls == [8]
-    envs = _make_vec(RANDOMIZED, 3, "vector_entry_point")
-    envs.reset(seed=0)
-    calls.clear()
-    envs.step(np.zeros((3, 22)))
-    assert calls == [1, 1, 1]
-    assert len(set(envs.unwrapped.engines)) == 3
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

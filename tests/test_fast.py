@@ -1,11 +1,14 @@
 """The compiled kernel against the NumPy path: the same algorithm, so the same numbers."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
+from hypothesis import strategies as st
 from strategies import engines, normalized_designs
 
-from mount_env import PAPER_SPACE, evaluate, peak_displacement
+from mount_env import PAPER_ENGINE, PAPER_SPACE, evaluate, peak_displacement
 from mount_env.response import _resolve_backend
 
 
@@ -36,3 +39,39 @@ def test_backend_choice_and_environment_variable(monkeypatch):
     assert _resolve_backend("auto") == "numba"
     with pytest.raises(ValueError, match="got 'gpu'"):
         peak_displacement(design, backend="gpu")
+
+
+@given(normalized_designs(12), st.lists(engines(), min_size=12, max_size=12))
+def test_one_engine_per_design_equals_each_design_with_its_own_engine(a, drawn):
+    # Engines evaluated in one batch share the crank geometry; vary everything else.
+    base = drawn[0]
+    same_geometry = [
+        dataclasses.replace(
+            e,
+            crank_radius_m=base.crank_radius_m,
+            rod_length_m=base.rod_length_m,
+            bore_m=base.bore_m,
+            cylinder_pitch_m=base.cylinder_pitch_m,
+            mount_stiffness_n_m=tuple(k * (1 + i / 7) for k in e.mount_stiffness_n_m),
+        )
+        for i, e in enumerate(drawn)
+    ]
+    designs = PAPER_SPACE.to_physical(a)
+    batch = evaluate(designs, same_geometry)
+    for i, (design, engine) in enumerate(zip(designs, same_geometry, strict=True)):
+        alone = evaluate(design, engine)
+        assert np.array_equal(batch.mount_peaks_m[i], alone.mount_peaks_m[0])
+        assert np.allclose(batch.natural_frequencies_hz[i], alone.natural_frequencies_hz[0])
+    numpy_path = evaluate(designs, same_geometry, backend="numpy", with_frequencies=False)
+    assert np.allclose(numpy_path.mount_peaks_m, batch.mount_peaks_m, rtol=1e-12, atol=0)
+
+
+def test_a_list_of_engines_must_match_the_batch_and_share_the_geometry():
+    designs = PAPER_SPACE.sample(0, 3)
+    with pytest.raises(ValueError, match=r"one engine per design \(3\), got 2"):
+        evaluate(designs, [PAPER_ENGINE] * 2)
+    other = dataclasses.replace(PAPER_ENGINE, bore_m=0.09)
+    with pytest.raises(ValueError, match="must share n_cylinders, crank_phases_deg"):
+        evaluate(designs, [PAPER_ENGINE, PAPER_ENGINE, other])
+    with pytest.raises(ValueError, match="engine must be an EngineSpec or a non-empty sequence"):
+        evaluate(designs, "paper")

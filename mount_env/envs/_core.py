@@ -481,11 +481,9 @@ class MountVectorEnvBase(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _evaluate(
         self, designs: np.ndarray, engines: Sequence[EngineSpec] | None = None
     ) -> tuple[dict[str, Any], np.ndarray]:
-        """Evaluate physical designs (B, d) with one ``evaluate`` call per distinct engine."""
-        if engines is None:
-            evaluation = evaluate(designs, self.engine)
-        else:
-            evaluation = _evaluate_grouped(designs, engines)
+        """Evaluate physical designs (B, d) in one ``evaluate`` call, with one engine per design
+        where the sub-environments drew their own."""
+        evaluation = evaluate(designs, self.engine if engines is None else list(engines))
         batch = evaluation_batch(designs, evaluation)
         terms = reward_terms(batch["D_um"])
         batch["reward_terms"] = terms
@@ -532,28 +530,3 @@ class MountVectorEnvBase(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
             for i in range(self.num_envs)
         )
-
-
-def _evaluate_grouped(designs: np.ndarray, engines: Sequence[EngineSpec]) -> Evaluation:
-    """Evaluate each design with its own engine, one batched ``evaluate`` call per distinct engine.
-
-    ``evaluate`` takes one engine per call, so sub-environments with different engines cannot
-    share a call; sub-environments with equal engines do.
-    """
-    groups: dict[EngineSpec, list[int]] = {}
-    for i, engine in enumerate(engines):
-        groups.setdefault(engine, []).append(i)
-    if len(groups) == 1:
-        return evaluate(designs, engines[0])
-    n = designs.shape[0]
-    peaks: np.ndarray | None = None
-    frequencies: np.ndarray | None = None
-    for engine, rows in groups.items():
-        part = evaluate(designs[rows], engine)
-        if peaks is None:
-            peaks = np.zeros((n, part.mount_peaks_m.shape[1]))
-            frequencies = np.zeros((n, part.natural_frequencies_hz.shape[1]))
-        peaks[rows] = part.mount_peaks_m
-        frequencies[rows] = part.natural_frequencies_hz
-    assert peaks is not None and frequencies is not None
-    return Evaluation(peaks, peaks.max(axis=-1), frequencies)
