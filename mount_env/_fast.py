@@ -12,6 +12,11 @@ import math
 import numba as nb
 import numpy as np
 
+from .mounts import rotation_entries
+
+GRID = 64
+"""Samples per revolution of the peak grid; equal to ``response._GRID`` (a test checks it)."""
+
 
 @nb.njit(cache=True, error_model="numpy")
 def _solve_in_place(a: np.ndarray, n: int) -> bool:
@@ -59,26 +64,36 @@ def _derivatives(coefficients: np.ndarray, t: float) -> tuple[float, float, floa
 
 @nb.njit(cache=True, error_model="numpy")
 def _peak_squared(
-    coefficients: np.ndarray, cos_table: np.ndarray, sin_table: np.ndarray, newton_steps: int
+    coefficients: np.ndarray,
+    cos_table: np.ndarray,
+    sin_table: np.ndarray,
+    newton_steps: int,
+    g: np.ndarray,
 ) -> float:
-    """max ‖d‖² from its harmonics G_m, with the grid's cos mτ_n and sin mτ_n tables (2K+1, N)."""
-    n_coef, grid = cos_table.shape
+    """max ‖d‖² from its harmonics G_m, with the grid's cos mτ_n and sin mτ_n tables (2K+1, N)
+    and a scratch array g (N,). The grid size is the compile-time GRID, so the loop vectorises."""
+    n_coef = cos_table.shape[0]
+    grid = GRID
     step = 2.0 * math.pi / grid
-    g = np.zeros(grid)
-    slope = np.zeros(grid)
+    for n in range(GRID):
+        g[n] = 0.0
     curvature = 0.0
     for m in range(n_coef):
         re, im = coefficients[m].real, coefficients[m].imag
         curvature += m * m * abs(coefficients[m])
-        for n in range(grid):
+        for n in range(GRID):
             g[n] += re * cos_table[m, n] - im * sin_table[m, n]
-            slope[n] -= m * (re * sin_table[m, n] + im * cos_table[m, n])
     best = g.max()
     grid_max = best
     for n in range(grid):
         if g[n] < g[n - 1] or g[n] < g[(n + 1) % grid]:
             continue
-        if g[n] + abs(slope[n]) * step + 0.5 * curvature * step * step < grid_max:
+        slope = 0.0  # only the grid maxima need the slope of the reach bound
+        for m in range(n_coef):
+            slope -= m * (
+                coefficients[m].real * sin_table[m, n] + coefficients[m].imag * cos_table[m, n]
+            )
+        if g[n] + abs(slope) * step + 0.5 * curvature * step * step < grid_max:
             continue
         start = step * n
         offset = 0.0
@@ -96,6 +111,69 @@ def _peak_squared(
     return best
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _one_design(
+    stiffness: np.ndarray,
+    forces: np.ndarray,
+    mass: np.ndarray,
+    maps: np.ndarray,
+    omega: float,
+    beta: float,
+    cos_table: np.ndarray,
+    sin_table: np.ndarray,
+    newton_steps: int,
+    out: np.ndarray,
+) -> None:
+    """D_i of one design into ``out`` (n_m,): K (6, 6), F_k (K, 6), M (6, 6), T_i (n_m, 3, 6).
+
+    An exactly singular impedance matrix gives NaN peaks; the caller reports it.
+    """
+    n_orders, n_mounts = forces.shape[0], maps.shape[0]
+    augmented = np.empty((6, 7), dtype=np.complex128)
+    q = np.empty((n_orders, 6), dtype=np.complex128)
+    for k in range(n_orders):
+        kw = (k + 1) * omega
+        factor = complex(1.0, kw * beta)
+        for r in range(6):
+            for c in range(6):
+                augmented[r, c] = factor * stiffness[r, c] - kw * kw * mass[r, c]
+            augmented[r, 6] = forces[k, r]
+        if not _solve_in_place(augmented, 6):
+            for i in range(n_mounts):
+                out[i] = np.nan
+            return
+        for r in range(6):
+            q[k, r] = augmented[r, 6]
+    harmonics = np.empty((n_orders, 3), dtype=np.complex128)
+    coefficients = np.empty(2 * n_orders + 1, dtype=np.complex128)
+    scratch = np.empty(GRID)
+    for i in range(n_mounts):
+        for k in range(n_orders):
+            for c in range(3):
+                total = complex(0.0, 0.0)
+                for j in range(6):
+                    total += maps[i, c, j] * q[k, j]
+                harmonics[k, c] = total
+        for m in range(2 * n_orders + 1):
+            coefficients[m] = 0.0
+        # G_m = ½ Σ_{k+l=m} H_k·H_l + Σ_{k−l=m} H_k·H̄_l: both sums over pairs k ≥ l, the first
+        # counting each unordered pair twice.
+        for k in range(n_orders):
+            for l in range(k + 1):
+                dot = complex(0.0, 0.0)
+                cross = complex(0.0, 0.0)
+                for c in range(3):
+                    dot += harmonics[k, c] * harmonics[l, c]
+                    cross += harmonics[k, c] * harmonics[l, c].conjugate()
+                if k > l:
+                    coefficients[k + l + 2] += dot  # orders k+1 and l+1, and l+1 and k+1
+                    coefficients[k - l] += cross
+                else:
+                    coefficients[k + l + 2] += 0.5 * dot
+                    coefficients[0] += 0.5 * cross
+        out[i] = math.sqrt(_peak_squared(coefficients, cos_table, sin_table, newton_steps, scratch))
+
+
 def _mount_peaks(
     stiffness: np.ndarray,
     forces: np.ndarray,
@@ -107,63 +185,130 @@ def _mount_peaks(
     sin_table: np.ndarray,
     newton_steps: int,
 ) -> np.ndarray:
-    """D_i for every design: stiffness (B, 6, 6), forces F_k (B, K, 6), mass (B, 6, 6), maps T_i
-    (B, n_m, 3, 6), ω and β_d (B,); the last three may be broadcast views of one engine.
-
-    A design whose impedance matrix is exactly singular gets NaN peaks; the caller reports it.
+    """D_i for every design: stiffness (B, 6, 6), forces F_k (B, K, 6), maps T_i (B, n_m, 3, 6),
+    and mass (E, 6, 6), ω and β_d (E,) with E = B (an engine per design) or E = 1 (one engine).
     """
-    n_designs, n_orders = forces.shape[0], forces.shape[1]
-    n_mounts = maps.shape[1]
-    out = np.empty((n_designs, n_mounts))
-    for b in nb.prange(n_designs):
-        augmented = np.empty((6, 7), dtype=np.complex128)
-        q = np.empty((n_orders, 6), dtype=np.complex128)
-        singular = False
-        for k in range(n_orders):
-            kw = (k + 1) * omega[b]
-            factor = complex(1.0, kw * beta[b])
-            for r in range(6):
-                for c in range(6):
-                    augmented[r, c] = factor * stiffness[b, r, c] - kw * kw * mass[b, r, c]
-                augmented[r, 6] = forces[b, k, r]
-            if not _solve_in_place(augmented, 6):
-                singular = True
-                break
-            for r in range(6):
-                q[k, r] = augmented[r, 6]
-        if singular:
-            for i in range(n_mounts):
-                out[b, i] = np.nan
-            continue
-        harmonics = np.empty((n_orders, 3), dtype=np.complex128)
-        coefficients = np.empty(2 * n_orders + 1, dtype=np.complex128)
-        for i in range(n_mounts):
-            for k in range(n_orders):
-                for c in range(3):
-                    total = complex(0.0, 0.0)
-                    for j in range(6):
-                        total += maps[b, i, c, j] * q[k, j]
-                    harmonics[k, c] = total
-            for m in range(2 * n_orders + 1):
-                coefficients[m] = 0.0
-            for k in range(n_orders):
-                for l in range(n_orders):
-                    dot = complex(0.0, 0.0)
-                    cross = complex(0.0, 0.0)
-                    for c in range(3):
-                        dot += harmonics[k, c] * harmonics[l, c]
-                        cross += harmonics[k, c] * harmonics[l, c].conjugate()
-                    coefficients[k + l + 2] += 0.5 * dot  # orders k+1 and l+1
-                    if k > l:
-                        coefficients[k - l] += cross
-                    elif k == l:
-                        coefficients[0] += 0.5 * cross
-            out[b, i] = math.sqrt(_peak_squared(coefficients, cos_table, sin_table, newton_steps))
+    out = np.empty((forces.shape[0], maps.shape[1]))
+    for b in nb.prange(forces.shape[0]):
+        e = b if omega.shape[0] > 1 else 0
+        _one_design(
+            stiffness[b],
+            forces[b],
+            mass[e],
+            maps[b],
+            omega[e],
+            beta[e],
+            cos_table,
+            sin_table,
+            newton_steps,
+            out[b],
+        )
     return out
+
+
+_rotation_entries = nb.njit(cache=True, inline="always")(rotation_entries)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _stiffness_and_maps(
+    design: np.ndarray, k_local: np.ndarray, n_mounts: int, stiffness: np.ndarray, maps: np.ndarray
+) -> None:
+    """K and the T_i of one design, written into ``stiffness`` (6, 6) and ``maps`` (n_m, 3, 6).
+
+    The same algebra as :func:`mount_env.mounts.mount_matrices` (checked against it to 1e-12):
+    R_i from :func:`mount_env.mounts.rotation_entries`, K_i = R_i diag(k) R_iᵀ,
+    T_i = [I | −[r_i]×] and K = Σ T_iᵀ K_i T_i, symmetrised.
+    """
+    rot = np.empty((3, 3))
+    local = np.empty((3, 3))
+    for i in range(6):
+        for j in range(6):
+            stiffness[i, j] = 0.0
+    for m in range(n_mounts):
+        rx, ry, rz = design[3 * m], design[3 * m + 1], design[3 * m + 2]
+        base = 3 * n_mounts + 3 * m
+        ax = math.radians(design[base])
+        ay = math.radians(design[base + 1])
+        az = math.radians(design[base + 2])
+        entries = _rotation_entries(
+            math.cos(ax), math.cos(ay), math.cos(az), math.sin(ax), math.sin(ay), math.sin(az)
+        )
+        for index in range(9):
+            rot[index // 3, index % 3] = entries[index]
+        for i in range(3):
+            for j in range(3):
+                total = 0.0
+                for c in range(3):
+                    total += rot[i, c] * k_local[c] * rot[j, c]
+                local[i, j] = total
+        t = maps[m]
+        for i in range(3):
+            for j in range(6):
+                t[i, j] = 0.0
+            t[i, i] = 1.0
+        # −[r]×, so that T q = u + θ × r.
+        t[0, 4], t[0, 5] = rz, -ry
+        t[1, 3], t[1, 5] = -rz, rx
+        t[2, 3], t[2, 4] = ry, -rx
+        for i in range(6):
+            for j in range(6):
+                total = 0.0
+                for a in range(3):
+                    row = 0.0
+                    for b in range(3):
+                        row += local[a, b] * t[b, j]
+                    total += t[a, i] * row
+                stiffness[i, j] += total
+    for i in range(6):
+        for j in range(i + 1, 6):
+            mean = 0.5 * (stiffness[i, j] + stiffness[j, i])
+            stiffness[i, j] = mean
+            stiffness[j, i] = mean
+
+
+def _design_peaks(
+    designs: np.ndarray,
+    n_mounts: int,
+    k_local: np.ndarray,
+    forces: np.ndarray,
+    mass: np.ndarray,
+    omega: np.ndarray,
+    beta: np.ndarray,
+    cos_table: np.ndarray,
+    sin_table: np.ndarray,
+    newton_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(D_i (B, n_m), K (B, 6, 6)) straight from physical designs (B, d): the whole evaluation.
+
+    k_local is (E, 3) with the mass, ω and β_d of E = 1 or B engines; forces come from
+    :func:`mount_env.excitation.force_harmonics`.
+    """
+    n_designs = designs.shape[0]
+    stiffness = np.empty((n_designs, 6, 6))
+    peaks = np.empty((n_designs, n_mounts))
+    for b in nb.prange(n_designs):
+        e = b if omega.shape[0] > 1 else 0
+        maps = np.empty((n_mounts, 3, 6))
+        _stiffness_and_maps(designs[b], k_local[e], n_mounts, stiffness[b], maps)
+        _one_design(
+            stiffness[b],
+            forces[b],
+            mass[e],
+            maps,
+            omega[e],
+            beta[e],
+            cos_table,
+            sin_table,
+            newton_steps,
+            peaks[b],
+        )
+    return peaks, stiffness
 
 
 _parallel = nb.njit(cache=True, parallel=True, error_model="numpy")(_mount_peaks)
 _serial = nb.njit(cache=True, error_model="numpy")(_mount_peaks)
+_design_parallel = nb.njit(cache=True, parallel=True, error_model="numpy")(_design_peaks)
+_design_serial = nb.njit(cache=True, error_model="numpy")(_design_peaks)
 _PARALLEL_FROM = 64
 """Below this batch size threads cost more than they save, and on a loaded machine far more."""
 
@@ -175,4 +320,10 @@ def mount_peaks_kernel(*args: object) -> np.ndarray:
     is the same to the last bit whichever runs it and whatever batch it is in (a test checks it).
     """
     kernel = _parallel if args[0].shape[0] >= _PARALLEL_FROM else _serial
+    return kernel(*args)
+
+
+def design_peaks_kernel(*args: object) -> tuple[np.ndarray, np.ndarray]:
+    """The whole evaluation from physical designs; serial or threaded as for the peak kernel."""
+    kernel = _design_parallel if args[0].shape[0] >= _PARALLEL_FROM else _design_serial
     return kernel(*args)

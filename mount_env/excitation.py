@@ -17,6 +17,7 @@ from .engine import EngineSpec, cached
 __all__ = [
     "MAX_ORDER",
     "force_harmonics",
+    "force_parts",
     "generalized_force",
 ]
 
@@ -163,12 +164,13 @@ def _geometry(engine: EngineSpec) -> tuple:
 
 
 @lru_cache(maxsize=32)
-def _unit_parts(geometry: tuple) -> tuple[np.ndarray, np.ndarray]:
+def _unit_parts(geometry: tuple) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Harmonics of the force per unit of each scale parameter, from the one force function.
 
-    Returns (parts (4, K, 6) for ω² m_rot, ω² m_rec, ω² m_p and p_gas; balance parts
-    (2 n_cyl, K, 6) per unit ω² U_b for cos α_j and sin α_j). The FFT of the time-domain force at
-    a few valid engines, differenced, isolates each part: the force is linear in each scale.
+    Returns (parts (4, K, 6) for ω² m_rot, ω² m_rec, ω² m_p and p_gas; the real and imaginary
+    balance parts (2 n_cyl, K, 6) per unit ω² U_b for cos α_j and sin α_j). The FFT of the
+    time-domain force at a few valid engines, differenced, isolates each part: the force is
+    linear in each scale.
     """
     n, phases, pitch, r, rod, bore = geometry
     unit = {name: 1.0 for name in _SCALES} | {"gas_pressure_pa": 0.0}
@@ -191,9 +193,37 @@ def _unit_parts(geometry: tuple) -> tuple[np.ndarray, np.ndarray]:
         ]
     )
     balance = np.concatenate([cos_part, sin_part])
-    parts.setflags(write=False)
-    balance.setflags(write=False)
+    # Real and imaginary parts, contiguous: two real einsums beat one complex einsum threefold.
+    balance = (np.ascontiguousarray(balance.real), np.ascontiguousarray(balance.imag))
+    for array in (parts, *balance):
+        array.setflags(write=False)
     return parts, balance
+
+
+def _shared_scales(engine: EngineSpec) -> tuple:
+    scales, balance_scale = _scale_coefficients((engine,))  # the batch path's own arithmetic
+    return (*_unit_parts(_geometry(engine)), scales[0], balance_scale[0])
+
+
+def force_parts(
+    engine: EngineSpec | Sequence[EngineSpec],
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+    """(parts (4, K, 6), balance parts (real, imaginary) (2 n_cyl, K, 6), scales (4,) or (B, 4),
+    ω² U_b () or (B,)).
+
+    The force harmonics are Σ_j scales_j parts_j + ω² U_b Σ_j (cos α, sin α)_j balance_j; a
+    sequence of engines gives one row of scales per design and must share the crank geometry.
+    """
+    if isinstance(engine, EngineSpec):
+        return cached(engine, "force_scales", _shared_scales)
+    engines = tuple(engine)
+    geometry = _geometry(engines[0])
+    if any(_geometry(e) != geometry for e in engines[1:]):
+        raise ValueError(
+            "engine: engines evaluated in one batch must share n_cylinders, crank_phases_deg, "
+            "cylinder_pitch_m, crank_radius_m, rod_length_m and bore_m"
+        )
+    return (*_unit_parts(geometry), *_scale_coefficients(engines))
 
 
 def force_harmonics(
@@ -205,29 +235,20 @@ def force_harmonics(
     geometry. Either way every design's harmonics come from the same sums in the same order, so
     a design gives the same bits alone, in a batch, or beside other engines.
     """
-    engines = (engine,) if isinstance(engine, EngineSpec) else tuple(engine)
-    first = engines[0]
+    first = engine if isinstance(engine, EngineSpec) else next(iter(engine))
     lead = _lead_angles(lead_angles_deg, first)
-    if len(engines) > 1 and (lead.ndim != 2 or len(engines) != lead.shape[0]):
+    if not isinstance(engine, EngineSpec) and (lead.ndim != 2 or len(engine) != lead.shape[0]):
         raise ValueError(
-            f"engine: a sequence of engines needs one engine per design; got {len(engines)} "
+            f"engine: a sequence of engines needs one engine per design; got {len(engine)} "
             f"engines for lead angles of shape {lead.shape}"
         )
-    geometry = _geometry(first)
-    if any(_geometry(e) != geometry for e in engines[1:]):
-        raise ValueError(
-            "engine: engines evaluated in one batch must share n_cylinders, crank_phases_deg, "
-            "cylinder_pitch_m, crank_radius_m, rod_length_m and bore_m"
-        )
-    parts, balance = _unit_parts(geometry)
-    scales, balance_scale = _scale_coefficients(engines)
-    if len(engines) == 1:
-        scales, balance_scale = scales[0], balance_scale[0]
+    parts, balance, scales, balance_scale = force_parts(engine)
     # einsum's own loops rather than a BLAS product: a design's harmonics then do not depend, to
     # the last bit, on the batch it is evaluated in.
     trig = np.concatenate([np.cos(lead), np.sin(lead)], axis=-1)  # (..., 2 n_cyl)
     forces = np.einsum("...j,jkc->...kc", scales, parts)
-    leads = np.einsum("...j,jkc->...kc", trig, balance)
+    real, imag = balance
+    leads = np.einsum("...j,jkc->...kc", trig, real) + 1j * np.einsum("...j,jkc->...kc", trig, imag)
     return forces + np.asarray(balance_scale)[..., None, None] * leads
 
 

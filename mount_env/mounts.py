@@ -18,14 +18,17 @@ __all__ = [
 ]
 
 
-def rotation_matrices(angles_deg: np.ndarray) -> np.ndarray:
-    """R = Rz(θz) Ry(θy) Rx(θx) for angles (..., 3); the columns are the mount's local axes."""
-    a = np.deg2rad(np.asarray(angles_deg, dtype=float))
-    c, s = np.cos(a), np.sin(a)
-    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
-    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
+Real = float | np.ndarray
+
+
+def rotation_entries(cx: Real, cy: Real, cz: Real, sx: Real, sy: Real, sz: Real) -> tuple:
+    """Row-major entries of R = Rz(θz) Ry(θy) Rx(θx) from the cosines and sines of the angles.
+
+    Plain arithmetic, so the same function serves NumPy arrays here and scalars in the compiled
+    kernel: the rotation convention is stated once.
+    """
     sy_sx, sy_cx = sy * sx, sy * cx
-    rows = (
+    return (
         cz * cy,
         cz * sy_sx - sz * cx,
         cz * sy_cx + sz * sx,
@@ -36,15 +39,27 @@ def rotation_matrices(angles_deg: np.ndarray) -> np.ndarray:
         cy * sx,
         cy * cx,
     )
-    return np.stack(rows, axis=-1).reshape(*a.shape[:-1], 3, 3)
+
+
+def rotation_matrices(angles_deg: np.ndarray) -> np.ndarray:
+    """R = Rz(θz) Ry(θy) Rx(θx) for angles (..., 3); the columns are the mount's local axes."""
+    a = np.deg2rad(np.asarray(angles_deg, dtype=float))
+    c, s = np.cos(a), np.sin(a)
+    entries = rotation_entries(c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2])
+    rot = np.empty((*a.shape[:-1], 9))
+    for index, value in enumerate(entries):
+        rot[..., index] = value
+    return rot.reshape(*a.shape[:-1], 3, 3)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]× such that [v]× w = v × w, for v of shape (..., 3)."""
     v = np.asarray(v, dtype=float)
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    zero = np.zeros_like(x)
-    return np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(*v.shape, 3)
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
 
 
 def _maps_from_skew(s: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ __all__ = [
 ORDERS = np.arange(1, MAX_ORDER + 1)
 _GRID = 64
 """Samples per revolution of the coarse peak grid; ‖d‖² has order ≤ 2·MAX_ORDER = 12."""
-_NEWTON_STEPS = 8
+_NEWTON_STEPS = 5
 
 
 def _design_size(engine: EngineSpec, n_mounts: int = 3) -> int:
@@ -53,15 +53,15 @@ class _Engines:
     specs: EngineSpec | tuple[EngineSpec, ...]
     first: EngineSpec
     omega: np.ndarray
-    """ω, shape () or (B,)."""
+    """ω, shape (1,) or (B,)."""
     beta: np.ndarray
-    """β_d, shape () or (B,)."""
+    """β_d, shape (1,) or (B,)."""
     stiffness: np.ndarray
     """Local mount stiffness (k_x, k_y, k_z), shape (3,) or (B, 1, 1, 3)."""
     mass: np.ndarray
-    """M, shape (6, 6) or (B, 6, 6)."""
+    """M, shape (1, 6, 6) or (B, 6, 6)."""
     mass_chol_inv: np.ndarray
-    """L⁻¹ with M = L Lᵀ, shape (6, 6) or (B, 6, 6)."""
+    """L⁻¹ with M = L Lᵀ, shape (1, 6, 6) or (B, 6, 6)."""
 
     @staticmethod
     def rows(value: np.ndarray) -> np.ndarray:
@@ -70,14 +70,15 @@ class _Engines:
 
 
 def _shared_engine(engine: EngineSpec) -> _Engines:
+    mass = engine.mass_matrix[None]
     return _Engines(
         specs=engine,
         first=engine,
-        omega=np.float64(engine.speed_rad_s),
-        beta=np.float64(engine.mount_damping_s),
+        omega=np.array([engine.speed_rad_s]),
+        beta=np.array([engine.mount_damping_s]),
         stiffness=np.asarray(engine.mount_stiffness_n_m),
-        mass=engine.mass_matrix,
-        mass_chol_inv=np.linalg.inv(np.linalg.cholesky(engine.mass_matrix)),
+        mass=mass,
+        mass_chol_inv=np.linalg.inv(np.linalg.cholesky(mass)),
     )
 
 
@@ -143,18 +144,26 @@ def _system(
     positions, angles, lead = split_design(designs, engine.first.n_cylinders)
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
         stiffness, maps = mount_matrices(positions, angles, engine.stiffness)
+    _check_stiffness(stiffness, designs, engine, forced=forced)
+    return stiffness, maps, lead
+
+
+def _check_stiffness(
+    stiffness: np.ndarray, designs: np.ndarray, engine: _Engines, *, forced: bool
+) -> None:
+    """K must be finite, and a forced response needs a non-singular dynamic stiffness."""
     finite = np.isfinite(stiffness).all(axis=(-1, -2))
     if not finite.all():
         bad = int(np.flatnonzero(~finite)[0])
+        n_mounts = (designs.shape[-1] - engine.first.n_cylinders) // 6
+        k_rows = np.reshape(engine.stiffness, (-1, 3))
         raise ValueError(
             f"design {bad}: the stiffness matrix K overflows for mount positions "
-            f"{positions[bad].tolist()} m with mount_stiffness_n_m="
-            f"{np.reshape(engine.stiffness, (-1, 3))[min(bad, np.size(engine.stiffness) // 3 - 1)]}"
-            "; K = Σ k r² must stay below 1.8e308"
+            f"{designs[bad, : 3 * n_mounts].tolist()} m with mount_stiffness_n_m="
+            f"{k_rows[min(bad, len(k_rows) - 1)].tolist()}; K = Σ k r² must stay below 1.8e308"
         )
     if forced and np.min(engine.beta * engine.omega) < _RESONANCE_DAMPING:
         _check_resonance(stiffness, engine)
-    return stiffness, maps, lead
 
 
 _RESONANCE_DAMPING = 1e-6
@@ -190,8 +199,7 @@ def _harmonic_solution(stiffness: np.ndarray, lead: np.ndarray, engine: _Engines
     """Q_k = (K − k²ω²M + ikωC)⁻¹ F_k for every design and order: shape (B, K, 6)."""
     kw = (ORDERS * engine.rows(engine.omega))[..., None, None]  # (B or 1, K, 1, 1)
     beta = engine.rows(engine.beta)[..., None, None]
-    mass = engine.mass if engine.mass.ndim == 2 else engine.mass[:, None]
-    impedance = (1.0 + 1j * kw * beta) * stiffness[:, None] - kw**2 * mass
+    impedance = (1.0 + 1j * kw * beta) * stiffness[:, None] - kw**2 * engine.mass[:, None]
     forces = force_harmonics(lead, engine.specs)
     try:
         with np.errstate(over="ignore", invalid="ignore"):  # the caller checks finiteness
@@ -324,20 +332,46 @@ def _peaks(
             from . import _fast
 
             cos_table, sin_table = _fast_tables()
-            n = stiffness.shape[0]
             return _fast.mount_peaks_kernel(
                 stiffness,
                 force_harmonics(lead, engine.specs),
-                np.broadcast_to(engine.mass, (n, 6, 6)),
+                engine.mass,
                 maps,
-                np.broadcast_to(engine.omega, (n,)),
-                np.broadcast_to(engine.beta, (n,)),
+                engine.omega,
+                engine.beta,
                 cos_table,
                 sin_table,
                 _NEWTON_STEPS,
             )
         q_harmonics = _harmonic_solution(stiffness, lead, engine)
         return _orbit_peaks(_mount_harmonics(q_harmonics, maps))
+
+
+def _compiled_evaluation(batch: np.ndarray, engine: _Engines) -> tuple[np.ndarray, np.ndarray]:
+    """(K, D_i) by the compiled whole-design kernel: it builds K and T_i itself, as
+    :func:`mount_env.mounts.mount_matrices` does (tested to agree to 1e-12), and takes the force
+    harmonics from :func:`force_harmonics`."""
+    from . import _fast
+
+    n_cylinders = engine.first.n_cylinders
+    n_mounts = (batch.shape[-1] - n_cylinders) // 6
+    cos_table, sin_table = _fast_tables()
+    with np.errstate(over="ignore", invalid="ignore"):  # reported by the checks below
+        forces = force_harmonics(batch[:, 6 * n_mounts :], engine.specs)
+        peaks, stiffness = _fast.design_peaks_kernel(
+            batch,
+            n_mounts,
+            np.reshape(engine.stiffness, (-1, 3)),
+            forces,
+            engine.mass,
+            engine.omega,
+            engine.beta,
+            cos_table,
+            sin_table,
+            _NEWTON_STEPS,
+        )
+    _check_stiffness(stiffness, batch, engine, forced=True)
+    return stiffness, peaks
 
 
 @cache
@@ -429,8 +463,11 @@ def _evaluate_batch(
     backend: str,
 ) -> Evaluation:
     engine = _engines(engine, batch.shape[0])
-    stiffness, maps, lead = _system(batch, engine)
-    peaks = _peaks(stiffness, maps, lead, engine, backend)
+    if backend == "numba":
+        stiffness, peaks = _compiled_evaluation(batch, engine)
+    else:
+        stiffness, maps, lead = _system(batch, engine)
+        peaks = _peaks(stiffness, maps, lead, engine, backend)
     _check_finite(peaks, "peak displacement")
     if not with_frequencies:
         return Evaluation(peaks, peaks.max(axis=-1), None)

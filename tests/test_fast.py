@@ -75,3 +75,24 @@ def test_a_list_of_engines_must_match_the_batch_and_share_the_geometry():
         evaluate(designs, [PAPER_ENGINE, PAPER_ENGINE, other])
     with pytest.raises(ValueError, match="engine must be an EngineSpec or a non-empty sequence"):
         evaluate(designs, "paper")
+
+
+@given(normalized_designs(30), engines())
+def test_the_compiled_kernel_builds_the_same_stiffness_as_mounts_py(a, engine):
+    from mount_env.design import split_design
+    from mount_env.mounts import mount_matrices
+    from mount_env.response import _compiled_evaluation, _engines
+
+    designs = PAPER_SPACE.to_physical(a)
+    compiled, _ = _compiled_evaluation(designs, _engines(engine, len(designs)))
+    positions, angles, _ = split_design(designs, engine.n_cylinders)
+    reference, _ = mount_matrices(positions, angles, engine.mount_stiffness_n_m)
+    scale = np.abs(reference).max(axis=(-1, -2), keepdims=True)
+    assert np.all(np.abs(compiled - reference) <= 1e-12 * scale)
+
+
+def test_the_kernel_and_the_numpy_path_use_one_peak_grid():
+    from mount_env import _fast, response
+
+    assert _fast.GRID == response._GRID
+    assert response._fast_tables()[0].shape == (13, _fast.GRID)

@@ -87,7 +87,10 @@ def test_batch_equals_one_at_a_time(a, engine):
     for i, design in enumerate(designs):
         assert peak_displacement(design, engine) == pytest.approx(batch.peak_m[i], rel=1e-12)
         assert np.allclose(mount_peaks(design, engine), batch.mount_peaks_m[i], rtol=1e-12)
-        assert np.allclose(natural_frequencies(design, engine), batch.natural_frequencies_hz[i])
+        # Rigid-body (zero) modes are rounding noise of order 1e-7 Hz, whichever path built K.
+        assert np.allclose(
+            natural_frequencies(design, engine), batch.natural_frequencies_hz[i], atol=1e-6
+        )
         assert steady_state(design, engine).peak_m == pytest.approx(batch.peak_m[i], rel=1e-12)
     assert np.array_equal(batch.peak_m, batch.mount_peaks_m.max(axis=1))
 
