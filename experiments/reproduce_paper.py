@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from optimizers.benchmark.comparison import BEST_KNOWN_PATH, _version, load_best_known
-from optimizers.benchmark.jobs import JobSpec, execute
+from optimizers.benchmark.jobs import JobSpec, execute_in
 from optimizers.benchmark.report import plot_convergence, regroup, simple_markdown_table
-from optimizers.benchmark.store import RunStore, atomic_write_text
+from optimizers.benchmark.store import atomic_write_text
 
 ENV_ID = "mount_env/EngineMount-v0"
 VARIANTS = ("aca", "aca-sym")
@@ -337,10 +337,6 @@ def write_plots(
 def run(settings: Settings) -> dict[str, Any]:
     """Run what is missing, then rebuild every plot and table from the store."""
     out = settings.out
-    out.mkdir(parents=True, exist_ok=True)
-    store = RunStore(out / "runs.jsonl")
-    if settings.fresh and store.path.exists():
-        store.path.unlink()
     version = _version()
     sweeps = {v: sweep_specs(settings, v, version) for v in VARIANTS}
     fives = {v: five_run_specs(settings, v, version) for v in VARIANTS}
@@ -348,23 +344,14 @@ def run(settings: Settings) -> dict[str, Any]:
         s for v in VARIANTS for s in fives[v]
     ]
     unique = list({spec.key: spec for spec in wanted}.values())
-    report = execute(
+    report = execute_in(
+        out,
         unique,
-        store,
+        fresh=settings.fresh,
         workers=settings.workers,
         scheduler=settings.scheduler,
         progress=settings.progress,
         description="paper",
-    )
-    if report.repaired_lines:
-        print(
-            f"runs.jsonl: removed {len(report.repaired_lines)} torn or corrupt line(s) "
-            f"{report.repaired_lines}; their runs were redone",
-            file=sys.stderr,
-        )
-    print(
-        f"{report.ran} run(s) executed, {report.skipped} skipped (already in {store.path})",
-        file=sys.stderr,
     )
     by_key = {r["key"]: r for r in report.records}
 

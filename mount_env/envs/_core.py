@@ -349,6 +349,18 @@ class MountEnvBase(gym.Env[np.ndarray, np.ndarray]):
         batch["reward_terms"] = terms
         return batch, weighted_reward(terms, self.reward_weights)
 
+    def _design_step(
+        self, action: np.ndarray, extra: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """The one-design episode's only step: evaluate the clipped action, end the episode."""
+        normalized = check_actions(action, self.action_space.shape)
+        batch, rewards = self._evaluate(self.design_space.to_physical(normalized[None]))
+        info = row(batch, 0) | (extra or {})
+        self._design = info["design"].copy()
+        if self.render_mode == "human":
+            self.render()
+        return self._context.copy(), float(rewards[0]), True, False, info
+
     def _rewards_only(self, actions: Any) -> np.ndarray:
         """Rewards (n,) of a batch of actions (n, d), checked and clipped as ``step`` does."""
         clipped = check_actions(actions, (None, self.design_space.dim), name="actions")

@@ -14,9 +14,7 @@ from ._core import (
     CONTEXT_FIELDS,
     MountEnvBase,
     MountVectorEnvBase,
-    check_actions,
     engine_context,
-    row,
 )
 
 __all__ = ["EngineMountEnv", "EngineMountVectorEnv"]
@@ -137,13 +135,7 @@ class EngineMountEnv(MountEnvBase):
         return self._context.copy(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        normalized = check_actions(action, self.action_space.shape)
-        batch, rewards = self._evaluate(self.design_space.to_physical(normalized[None]))
-        info = row(batch, 0)
-        self._design = info["design"].copy()
-        if self.render_mode == "human":
-            self.render()
-        return self._context.copy(), float(rewards[0]), True, False, info
+        return self._design_step(action)
 
     def reward_batch(self, actions: np.ndarray) -> np.ndarray:
         """Rewards (n,) of actions (n, 22), clipped and checked as in ``step``; state untouched."""

@@ -18,11 +18,9 @@ from ._core import (
     CONTEXT_SPAN,
     MountEnvBase,
     MountVectorEnvBase,
-    check_actions,
     engine_context,
     engine_parameters,
     merge_infos,
-    row,
 )
 
 __all__ = [
@@ -199,8 +197,8 @@ class EngineMountRandomizedEnv(MountEnvBase):
 
     ## Vectorized environment
 
-    :class:`EngineMountRandomizedVectorEnv` (`AutoresetMode.SAME_STEP`). Because `evaluate` takes
-    one engine per call, it makes one batched call per distinct engine among the N sub-environments.
+    :class:`EngineMountRandomizedVectorEnv` (`AutoresetMode.SAME_STEP`) evaluates the N
+    sub-environments, each with its own engine, in one batched call per step.
 
     ## Version History
 
@@ -240,14 +238,7 @@ class EngineMountRandomizedEnv(MountEnvBase):
         return self._context.copy(), {"engine_factors": self._factors.copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        normalized = check_actions(action, self.action_space.shape)
-        batch, rewards = self._evaluate(self.design_space.to_physical(normalized[None]))
-        info = row(batch, 0)
-        info["engine_factors"] = self._factors.copy()
-        self._design = info["design"].copy()
-        if self.render_mode == "human":
-            self.render()
-        return self._context.copy(), float(rewards[0]), True, False, info
+        return self._design_step(action, {"engine_factors": self._factors.copy()})
 
     def reward_batch(self, actions: np.ndarray) -> np.ndarray:
         """Rewards (n,) of actions (n, 22) for the current engine, checked as in ``step``."""
@@ -258,9 +249,8 @@ class EngineMountRandomizedVectorEnv(MountVectorEnvBase):
     """N copies of :class:`EngineMountRandomizedEnv`, each drawing its engines from its own rng.
 
     Equal, for equal seeds and actions, to ``SyncVectorEnv`` over N ``EngineMountRandomizedEnv``
-    with ``autoreset_mode=AutoresetMode.SAME_STEP``. ``evaluate`` takes one engine per call, so a
-    step makes one batched call per distinct engine (with continuous ranges, one per
-    sub-environment); sub-environments that share an engine share a call.
+    with ``autoreset_mode=AutoresetMode.SAME_STEP``. A step is one batched ``evaluate`` call with
+    one engine per design.
     """
 
     def __init__(

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from .jobs import JobSpec, execute
+from .jobs import JobSpec, execute_in
 from .report import markdown_table, plot_convergence, plot_ecdf, write_csv
 from .stats import summarize, target_ladder
-from .store import RunStore, atomic_write_text
+from .store import atomic_write_text
 
 __all__ = ["ComparisonSettings", "load_best_known", "main", "random_design_median", "run"]
 
@@ -78,28 +78,14 @@ def random_design_median(env_id: str, n: int = 10_000, seed: int = 0) -> float:
 def run(settings: ComparisonSettings) -> dict[str, Any]:
     """Run what is missing, then rewrite the tables and plots from every run in the store."""
     out = settings.out
-    out.mkdir(parents=True, exist_ok=True)
-    store = RunStore(out / "runs.jsonl")
-    if settings.fresh and store.path.exists():
-        store.path.unlink()
-    specs = settings.specs()
-    report = execute(
-        specs,
-        store,
+    report = execute_in(
+        out,
+        settings.specs(),
+        fresh=settings.fresh,
         workers=settings.workers,
         scheduler=settings.scheduler,
         progress=settings.progress,
         description="compare",
-    )
-    if report.repaired_lines:
-        print(
-            f"runs.jsonl: removed {len(report.repaired_lines)} torn or corrupt line(s) "
-            f"{report.repaired_lines}; their runs were redone",
-            file=sys.stderr,
-        )
-    print(
-        f"{report.ran} run(s) executed, {report.skipped} skipped (already in {store.path})",
-        file=sys.stderr,
     )
     records = report.records
     best_here = min(r["best_D_um"] for r in records)

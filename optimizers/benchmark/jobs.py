@@ -16,13 +16,22 @@ import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .store import RunStore
 
-__all__ = ["ExecutionReport", "JobSpec", "compress_trace", "execute", "expand_trace", "run_job"]
+__all__ = [
+    "ExecutionReport",
+    "JobSpec",
+    "compress_trace",
+    "execute",
+    "execute_in",
+    "expand_trace",
+    "run_job",
+]
 
 
 def _canonical(value: Any) -> Any:
@@ -210,3 +219,40 @@ def execute(
         skipped=len(specs) - len(pending),
         repaired_lines=repaired,
     )
+
+
+def execute_in(
+    out: Path,
+    specs: Sequence[JobSpec],
+    *,
+    fresh: bool = False,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    description: str = "runs",
+) -> ExecutionReport:
+    """:func:`execute` on ``out/runs.jsonl`` (emptied first when ``fresh``), saying on stderr
+    what it repaired, ran and skipped: what every experiment script does."""
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "runs.jsonl")
+    if fresh and store.path.exists():
+        store.path.unlink()
+    report = execute(
+        specs,
+        store,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        description=description,
+    )
+    if report.repaired_lines:
+        print(
+            f"runs.jsonl: removed {len(report.repaired_lines)} torn or corrupt line(s) "
+            f"{report.repaired_lines}; their runs were redone",
+            file=sys.stderr,
+        )
+    print(
+        f"{report.ran} run(s) executed, {report.skipped} skipped (already in {store.path})",
+        file=sys.stderr,
+    )
+    return report
