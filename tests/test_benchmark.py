@@ -116,35 +116,36 @@ def test_small_comparison_writes_consistent_outputs_and_a_rerun_runs_nothing(tmp
     assert third["ran"] == 4
 
 
-def _compare_command(out: Path, *extra: str) -> list[str]:
-    return [
-        sys.executable,
-        str(COMPARE),
-        "--optimizers",
-        "random,aca",
-        "--budget",
-        "400",
-        "--seeds",
-        "4",
-        "--workers",
-        "1",
-        "--no-progress",
-        "--out",
-        str(out),
-        *extra,
-    ]
+SCRIPTS = {
+    "compare": (
+        COMPARE,
+        ["--optimizers", "random,aca", "--budget", "400", "--seeds", "4", "--workers", "1"],
+        8,
+    ),
+    "reproduce_paper": (
+        ROOT / "experiments" / "reproduce_paper.py",
+        ["--budget", "60", "--seeds", "1", "--runs", "2", "--workers", "1"],
+        34,
+    ),
+}
 
 
-def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(tmp_path):
-    out = tmp_path / "killed"
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("name", list(SCRIPTS))
+def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(tmp_path, name):
+    script, flags, n_runs = SCRIPTS[name]
+    out = tmp_path / name
+    command = [sys.executable, str(script), *flags, "--no-progress", "--out", str(out)]
     rng = np.random.default_rng(12)
     kills = 0
-    for _attempt in range(40):
+    # Up to eight kills at random moments (start-up, mid-run, while writing reports), then let
+    # the last attempt finish.
+    for attempt in range(9):
         process = subprocess.Popen(
-            _compare_command(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT
+            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT
         )
         try:
-            process.wait(timeout=float(rng.uniform(1.0, 4.0)))
+            process.wait(timeout=float(rng.uniform(1.0, 5.0)) if attempt < 8 else 300)
         except subprocess.TimeoutExpired:
             process.send_signal(signal.SIGKILL)
             process.wait()
@@ -153,15 +154,22 @@ def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(tmp_path
         assert process.returncode == 0, process.stderr.read().decode()
         break
     else:
-        pytest.fail("the comparison never finished")
+        pytest.fail(f"{name} never finished")
     assert kills >= 1
-    lines = (out / "runs.jsonl").read_text().splitlines()
-    records = [json.loads(line) for line in lines]  # every line intact
+    store = out / "runs.jsonl"
+    records = [json.loads(line) for line in store.read_text().splitlines()]  # none corrupt
     keys = [r["key"] for r in records]
-    assert len(keys) == len(set(keys)) == 8
-    final = subprocess.run(_compare_command(out), capture_output=True, text=True, cwd=ROOT)
-    assert final.returncode == 0
-    assert "0 run(s) executed, 8 skipped" in final.stderr
+    assert len(keys) == len(set(keys)) == n_runs
+    # A kill in the middle of a write leaves a torn last line: the next run reports it, drops
+    # it and redoes that run.
+    lines = store.read_text().splitlines(keepends=True)
+    store.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    final = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+    assert final.returncode == 0, final.stderr
+    assert "removed 1 torn or corrupt line(s)" in final.stderr
+    assert f"1 run(s) executed, {n_runs - 1} skipped" in final.stderr
+    again = [json.loads(line)["key"] for line in store.read_text().splitlines()]
+    assert sorted(again) == sorted(keys)
 
 
 def _free_port() -> int:
