@@ -1,8 +1,10 @@
-"""Compiled kernels for the hot path: the harmonic solve and the peak search, per design.
+"""Compiled kernels for the hot path: K and T_i, the harmonic solve and the peak search, per design.
 
-They take the matrices the physics modules assemble (K, F_k, M and the maps T_i) and do only the
-linear algebra and the peak search of :mod:`mount_env.response`, step for step the same algorithm
-as its NumPy path, so that the two agree to rounding. Importing this module requires numba.
+They take the force harmonics and the engine's matrices from the physics modules, build K and T_i
+as :mod:`mount_env.mounts` does (with its rotation convention), and run the solve and peak search
+of :mod:`mount_env.response`: the same grid and reach bound, and a Newton polish that here starts
+from the parabola through the grid values and stops once converged. The two paths agree to 1e-12
+(tests check it). Importing this module requires numba.
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ def _peak_squared(
     curvature = 0.0
     for m in range(n_coef):
         re, im = coefficients[m].real, coefficients[m].imag
-        curvature += m * m * abs(coefficients[m])
+        curvature += m * m * math.sqrt(re * re + im * im)
         for n in range(GRID):
             g[n] += re * cos_table[m, n] - im * sin_table[m, n]
     best = g.max()
@@ -96,7 +98,11 @@ def _peak_squared(
         if g[n] + abs(slope) * step + 0.5 * curvature * step * step < grid_max:
             continue
         start = step * n
-        offset = 0.0
+        # Start Newton from the parabola through the three grid values: one step fewer.
+        left, right = g[n - 1], g[(n + 1) % GRID]
+        bend = left - 2.0 * g[n] + right
+        offset = 0.5 * step * (left - right) / bend if bend < 0.0 else 0.0
+        offset = min(max(offset, -step), step)
         for _ in range(newton_steps):
             _, g1, g2 = _derivatives(coefficients, start + offset)
             if g2 < 0.0:
@@ -105,6 +111,8 @@ def _peak_squared(
                 newton = (1.0 if g1 > 0.0 else (-1.0 if g1 < 0.0 else 0.0)) * step
             newton = min(max(newton, -step), step)
             offset = min(max(offset + newton, -step), step)
+            if abs(newton) < 1e-15:  # converged: further steps move τ by less than rounding
+                break
         value, _, _ = _derivatives(coefficients, start + offset)
         if value > best:
             best = value
@@ -133,10 +141,13 @@ def _one_design(
     q = np.empty((n_orders, 6), dtype=np.complex128)
     for k in range(n_orders):
         kw = (k + 1) * omega
-        factor = complex(1.0, kw * beta)
+        damping = kw * beta
         for r in range(6):
             for c in range(6):
-                augmented[r, c] = factor * stiffness[r, c] - kw * kw * mass[r, c]
+                # (1 + ikωβ) K − (kω)² M, built from its real and imaginary parts.
+                augmented[r, c] = complex(
+                    stiffness[r, c] - kw * kw * mass[r, c], damping * stiffness[r, c]
+                )
             augmented[r, 6] = forces[k, r]
         if not _solve_in_place(augmented, 6):
             for i in range(n_mounts):
@@ -150,10 +161,11 @@ def _one_design(
     for i in range(n_mounts):
         for k in range(n_orders):
             for c in range(3):
-                total = complex(0.0, 0.0)
+                t_re = t_im = 0.0
                 for j in range(6):
-                    total += maps[i, c, j] * q[k, j]
-                harmonics[k, c] = total
+                    t_re += maps[i, c, j] * q[k, j].real
+                    t_im += maps[i, c, j] * q[k, j].imag
+                harmonics[k, c] = complex(t_re, t_im)
         for m in range(2 * n_orders + 1):
             coefficients[m] = 0.0
         # G_m = ½ Σ_{k+l=m} H_k·H_l + Σ_{k−l=m} H_k·H̄_l: both sums over pairs k ≥ l, the first
@@ -172,38 +184,6 @@ def _one_design(
                     coefficients[k + l + 2] += 0.5 * dot
                     coefficients[0] += 0.5 * cross
         out[i] = math.sqrt(_peak_squared(coefficients, cos_table, sin_table, newton_steps, scratch))
-
-
-def _mount_peaks(
-    stiffness: np.ndarray,
-    forces: np.ndarray,
-    mass: np.ndarray,
-    maps: np.ndarray,
-    omega: np.ndarray,
-    beta: np.ndarray,
-    cos_table: np.ndarray,
-    sin_table: np.ndarray,
-    newton_steps: int,
-) -> np.ndarray:
-    """D_i for every design: stiffness (B, 6, 6), forces F_k (B, K, 6), maps T_i (B, n_m, 3, 6),
-    and mass (E, 6, 6), ω and β_d (E,) with E = B (an engine per design) or E = 1 (one engine).
-    """
-    out = np.empty((forces.shape[0], maps.shape[1]))
-    for b in nb.prange(forces.shape[0]):
-        e = b if omega.shape[0] > 1 else 0
-        _one_design(
-            stiffness[b],
-            forces[b],
-            mass[e],
-            maps[b],
-            omega[e],
-            beta[e],
-            cos_table,
-            sin_table,
-            newton_steps,
-            out[b],
-        )
-    return out
 
 
 _rotation_entries = nb.njit(cache=True, inline="always")(rotation_entries)
@@ -286,8 +266,10 @@ def _design_peaks(
     n_designs = designs.shape[0]
     stiffness = np.empty((n_designs, 6, 6))
     peaks = np.empty((n_designs, n_mounts))
-    for b in nb.prange(n_designs):
-        e = b if omega.shape[0] > 1 else 0
+    shared = omega.shape[0] == 1  # one engine for all designs, or one per design
+    for index in nb.prange(n_designs):
+        b = np.int64(index)  # prange's index may be unsigned; keep every index signed
+        e = np.int64(0) if shared else b
         maps = np.empty((n_mounts, 3, 6))
         _stiffness_and_maps(designs[b], k_local[e], n_mounts, stiffness[b], maps)
         _one_design(
@@ -305,25 +287,13 @@ def _design_peaks(
     return peaks, stiffness
 
 
-_parallel = nb.njit(cache=True, parallel=True, error_model="numpy")(_mount_peaks)
-_serial = nb.njit(cache=True, error_model="numpy")(_mount_peaks)
 _design_parallel = nb.njit(cache=True, parallel=True, error_model="numpy")(_design_peaks)
 _design_serial = nb.njit(cache=True, error_model="numpy")(_design_peaks)
 _PARALLEL_FROM = 64
 """Below this batch size threads cost more than they save, and on a loaded machine far more."""
 
 
-def mount_peaks_kernel(*args: object) -> np.ndarray:
-    """D_i for a batch: the serial kernel for small batches, the threaded one for large.
-
-    Both compile the same per-design arithmetic with no reductions across designs, so a design's D
-    is the same to the last bit whichever runs it and whatever batch it is in (a test checks it).
-    """
-    kernel = _parallel if args[0].shape[0] >= _PARALLEL_FROM else _serial
-    return kernel(*args)
-
-
 def design_peaks_kernel(*args: object) -> tuple[np.ndarray, np.ndarray]:
-    """The whole evaluation from physical designs; serial or threaded as for the peak kernel."""
+    """The whole evaluation from physical designs: serial for small batches, threaded for large."""
     kernel = _design_parallel if args[0].shape[0] >= _PARALLEL_FROM else _design_serial
     return kernel(*args)

@@ -246,10 +246,13 @@ def force_harmonics(
     # einsum's own loops rather than a BLAS product: a design's harmonics then do not depend, to
     # the last bit, on the batch it is evaluated in.
     trig = np.concatenate([np.cos(lead), np.sin(lead)], axis=-1)  # (..., 2 n_cyl)
-    forces = np.einsum("...j,jkc->...kc", scales, parts)
     real, imag = balance
-    leads = np.einsum("...j,jkc->...kc", trig, real) + 1j * np.einsum("...j,jkc->...kc", trig, imag)
-    return forces + np.asarray(balance_scale)[..., None, None] * leads
+    out = np.empty((*trig.shape[:-1], *real.shape[1:]), dtype=complex)
+    out.real = np.einsum("...j,jkc->...kc", trig, real)
+    out.imag = np.einsum("...j,jkc->...kc", trig, imag)
+    out *= np.asarray(balance_scale)[..., None, None]
+    out += np.einsum("...j,jkc->...kc", scales, parts)
+    return out
 
 
 def force_mean(engine: EngineSpec) -> np.ndarray:

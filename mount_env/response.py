@@ -321,28 +321,11 @@ def _resolve_backend(backend: str | None) -> str:
 
 
 def _peaks(
-    stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: _Engines, backend: str
+    stiffness: np.ndarray, maps: np.ndarray, lead: np.ndarray, engine: _Engines
 ) -> np.ndarray:
-    """D_i for a batch, by the compiled kernel or by NumPy; the same algorithm either way.
-
-    Overflow is not warned about here: the caller turns any non-finite peak into a ValueError.
-    """
+    """D_i for a batch on the NumPy path. Overflow is not warned about here: the caller turns
+    any non-finite peak into a ValueError."""
     with np.errstate(over="ignore", invalid="ignore"):
-        if backend == "numba":
-            from . import _fast
-
-            cos_table, sin_table = _fast_tables()
-            return _fast.mount_peaks_kernel(
-                stiffness,
-                force_harmonics(lead, engine.specs),
-                engine.mass,
-                maps,
-                engine.omega,
-                engine.beta,
-                cos_table,
-                sin_table,
-                _NEWTON_STEPS,
-            )
         q_harmonics = _harmonic_solution(stiffness, lead, engine)
         return _orbit_peaks(_mount_harmonics(q_harmonics, maps))
 
@@ -467,7 +450,7 @@ def _evaluate_batch(
         stiffness, peaks = _compiled_evaluation(batch, engine)
     else:
         stiffness, maps, lead = _system(batch, engine)
-        peaks = _peaks(stiffness, maps, lead, engine, backend)
+        peaks = _peaks(stiffness, maps, lead, engine)
     _check_finite(peaks, "peak displacement")
     if not with_frequencies:
         return Evaluation(peaks, peaks.max(axis=-1), None)

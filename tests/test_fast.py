@@ -96,3 +96,24 @@ def test_the_kernel_and_the_numpy_path_use_one_peak_grid():
 
     assert _fast.GRID == response._GRID
     assert response._fast_tables()[0].shape == (13, _fast.GRID)
+
+
+def test_the_threaded_kernel_compiles_first_in_a_fresh_process(tmp_path):
+    # numba types a prange body differently when nothing else is compiled yet; a fresh cache
+    # and a large first batch is what CI meets.
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np, mount_env as me\n"
+        "x = me.PAPER_SPACE.sample(0, 200)\n"
+        "batch = me.peak_displacement(x)\n"
+        "alone = np.array([me.peak_displacement(d) for d in x[:5]])\n"
+        "assert np.array_equal(batch[:5], alone)\n"
+        "print('ok')\n"
+    )
+    env = {**__import__("os").environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-2000:]
