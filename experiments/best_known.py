@@ -19,6 +19,7 @@ from pathlib import Path
 
 from optimizers.benchmark import JobSpec, RunStore, atomic_write_text, execute
 from optimizers.benchmark.comparison import BEST_KNOWN_PATH, DEFAULT_ENV, _version
+from optimizers.benchmark.jobs import positive_flag
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,8 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=BEST_KNOWN_PATH)
     args = parser.parse_args(argv)
-    if args.budget < 1 or args.starts < 1 or args.workers < 1:
-        print("error: --budget, --starts and --workers must be integers >= 1", file=sys.stderr)
+    try:
+        for flag in ("--budget", "--starts", "--workers"):
+            positive_flag(flag, getattr(args, flag[2:]))
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
     specs = [
         JobSpec("cmaes", seed, args.budget, args.env, _version(), {"sigma0": 0.3})

@@ -16,7 +16,6 @@ runs, and a killed run loses nothing that had finished. The reports are rebuilt 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from optimizers.benchmark.comparison import BEST_KNOWN_PATH, _version, load_best_known
-from optimizers.benchmark.jobs import JobSpec, execute_in
+from optimizers.benchmark.jobs import JobSpec, add_execution_arguments, execute_in, positive_flag
 from optimizers.benchmark.report import plot_convergence, regroup, simple_markdown_table
 from optimizers.benchmark.store import atomic_write_text
 
@@ -581,12 +580,6 @@ def paper_markdown(
 # --- command line --------------------------------------------------------------------------
 
 
-def _at_least(flag: str, value: int, low: int = 1) -> int:
-    if value < low:
-        raise ValueError(f"{flag} must be an integer >= {low}, got {value}")
-    return value
-
-
 def parse_args(argv: list[str] | None = None) -> Settings:
     defaults = Settings()
     parser = argparse.ArgumentParser(
@@ -620,26 +613,14 @@ def parse_args(argv: list[str] | None = None) -> Settings:
         default=defaults.out,
         help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out})",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="local worker processes, >= 1 (default: the number of cores; 1 runs in this process)",
-    )
-    parser.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="run the jobs on a Dask cluster at this address (tcp://HOST:PORT) instead",
-    )
-    parser.add_argument("--fresh", action="store_true", help="discard runs.jsonl and start over")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_execution_arguments(parser)
     args = parser.parse_args(argv)
     return Settings(
-        budget=_at_least("--budget", args.budget),
-        seeds=_at_least("--seeds", args.seeds),
-        runs=_at_least("--runs", args.runs),
+        budget=positive_flag("--budget", args.budget),
+        seeds=positive_flag("--seeds", args.seeds),
+        runs=positive_flag("--runs", args.runs),
         out=args.out,
-        workers=_at_least("--workers", args.workers),
+        workers=positive_flag("--workers", args.workers),
         scheduler=args.scheduler,
         fresh=args.fresh,
         progress=not args.no_progress,

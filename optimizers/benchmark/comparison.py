@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .jobs import JobSpec, execute_in
+from .jobs import JobSpec, add_execution_arguments, execute_in, positive_flag
 from .report import markdown_table, plot_convergence, plot_ecdf, write_csv
 from .stats import summarize, target_ladder
 from .store import atomic_write_text
@@ -158,12 +157,6 @@ def _optimizer_list(text: str | None) -> tuple[str, ...]:
     return names
 
 
-def _positive(flag: str, value: int) -> int:
-    if value < 1:
-        raise ValueError(f"{flag} must be an integer >= 1, got {value}")
-    return value
-
-
 def _single_step_env(env_id: str) -> str:
     import gymnasium as gym
 
@@ -208,27 +201,15 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings:
         default=Path("results/compare"),
         help="folder for runs.jsonl, results.md/.csv and the plots (default results/compare)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="local worker processes (default: the number of cores; 1 runs in this process)",
-    )
-    parser.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="run the jobs on a Dask cluster at this address (tcp://HOST:PORT) instead",
-    )
-    parser.add_argument("--fresh", action="store_true", help="discard runs.jsonl and start over")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_execution_arguments(parser)
     args = parser.parse_args(argv)
     return ComparisonSettings(
         optimizers=_optimizer_list(args.optimizers),
-        budget=_positive("--budget", args.budget),
-        seeds=_positive("--seeds", args.seeds),
+        budget=positive_flag("--budget", args.budget),
+        seeds=positive_flag("--seeds", args.seeds),
         env_id=_single_step_env(args.env),
         out=args.out,
-        workers=_positive("--workers", args.workers),
+        workers=positive_flag("--workers", args.workers),
         scheduler=args.scheduler,
         fresh=args.fresh,
         progress=not args.no_progress,

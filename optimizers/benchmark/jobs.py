@@ -7,6 +7,7 @@ through ``Client.get_executor()``; the record depends only on the job, never on 
 
 from __future__ import annotations
 
+import argparse
 import concurrent.futures as cf
 import hashlib
 import json
@@ -26,10 +27,12 @@ from .store import RunStore
 __all__ = [
     "ExecutionReport",
     "JobSpec",
+    "add_execution_arguments",
     "compress_trace",
     "execute",
     "execute_in",
     "expand_trace",
+    "positive_flag",
     "run_job",
 ]
 
@@ -256,3 +259,27 @@ def execute_in(
         file=sys.stderr,
     )
     return report
+
+
+def positive_flag(flag: str, value: int) -> int:
+    """A command-line count that must be at least 1, or the ValueError that says so."""
+    if value < 1:
+        raise ValueError(f"{flag} must be an integer >= 1, got {value}")
+    return value
+
+
+def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags every experiment script shares: where jobs run and whether to start over."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="local worker processes, >= 1 (default: the number of cores; 1 runs in this process)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the jobs on a Dask cluster at this address (tcp://HOST:PORT) instead",
+    )
+    parser.add_argument("--fresh", action="store_true", help="discard runs.jsonl and start over")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
