@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base import to_jsonable
 from .store import RunStore
 
 __all__ = [
@@ -35,16 +36,6 @@ __all__ = [
     "positive_flag",
     "run_job",
 ]
-
-
-def _canonical(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _canonical(v) for k, v in sorted(value.items())}
-    if isinstance(value, list | tuple):
-        return [_canonical(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 @dataclass(frozen=True)
@@ -61,7 +52,7 @@ class JobSpec:
     def to_dict(self) -> dict[str, Any]:
         return {
             "optimizer": self.optimizer,
-            "options": _canonical(self.options),
+            "options": to_jsonable(self.options),
             "seed": int(self.seed),
             "budget": int(self.budget),
             "env_id": self.env_id,
@@ -134,7 +125,7 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     return {
         "key": job.key,
         **job.to_dict(),
-        "resolved_options": _canonical(dict(result.options)),
+        "resolved_options": to_jsonable(dict(result.options)),
         "best_D_um": float(result.best_value),
         "best_design": None if result.best_design is None else result.best_design.tolist(),
         "best_x": result.best_x.tolist(),
