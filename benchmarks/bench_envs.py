@@ -32,14 +32,42 @@ RANDOMIZED = "mount_env/EngineMountRandomized-v0"
 
 
 class PerEngineDrawVectorEnv(EngineMountRandomizedVectorEnv):
-    """The randomized vector env with the one-engine-at-a-time draw, for comparison only."""
+    """The randomized vector env with the one-engine-at-a-time draw, for comparison only.
 
-    def _draw_engines(self, mask: np.ndarray) -> dict[str, Any]:
-        for i in np.flatnonzero(mask):
-            self._factors[i] = self.ranges.sample(self._rng(i))
-            self._engines[i] = EngineRanges.apply(self.base_engine, self._factors[i])
-            self._observations[i] = engine_context(self._engines[i])
-        return {"engine_factors": self._factors.copy()}
+    It overrides the real reset hook, ``_draw_scenarios_batch``, with what each single env's
+    ``_draw_scenarios`` does (member, ``sample``, ``apply`` per scenario, ``engine_context``),
+    so that the same seeds give the same engines; :func:`_check_same_draws` verifies it.
+    """
+
+    def _draw_scenarios_batch(self, mask: np.ndarray) -> dict[str, Any]:
+        n_members = len(self.problems)
+        for i in np.flatnonzero(mask).tolist():
+            rng = self._rng(i)
+            if n_members > 1:
+                self._members[i] = int(rng.integers(n_members))
+            member = self.problems[int(self._members[i])]
+            self._factors[i] = self.ranges.sample(rng)
+            self._scenarios[i] = tuple(
+                EngineRanges.apply(engine, self._factors[i]) for engine in member.scenarios
+            )
+            context = engine_context(self._scenarios[i][0], self._reference)
+            self._observations[i, : context.size] = context
+            if n_members > 1:
+                self._observations[i, context.size :] = np.eye(n_members)[self._members[i]]
+        return self._episode_batch()
+
+
+def _check_same_draws(num_envs: int) -> None:
+    """The baseline must draw what the vectorised draw does, else the ratio compares other work."""
+    fast = gym.make_vec(RANDOMIZED, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    slow = PerEngineDrawVectorEnv(num_envs)
+    obs_fast, info_fast = fast.reset(seed=1)
+    obs_slow, info_slow = slow.reset(seed=1)
+    if not (
+        np.array_equal(obs_fast, obs_slow)
+        and np.array_equal(info_fast["engine_factors"], info_slow["engine_factors"])
+    ):
+        raise RuntimeError("the per-engine baseline draws other engines than the vectorised draw")
 
 
 def _environments(num_envs: int) -> dict[str, gym.vector.VectorEnv]:
@@ -52,6 +80,7 @@ def _environments(num_envs: int) -> dict[str, gym.vector.VectorEnv]:
 
 
 def bench(num_envs: int, steps: int, repeats: int) -> dict[str, float]:
+    _check_same_draws(min(num_envs, 64))
     envs = _environments(num_envs)
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (num_envs, 22)).astype(np.float32)
     for env in envs.values():

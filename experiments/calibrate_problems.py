@@ -26,6 +26,7 @@ import numpy as np
 
 import optimizers
 from mount_env import problems
+from mount_env.benchmark.best_known import REPORT_NAME, best_known_report, write_report
 from mount_env.problems.core import Problem
 
 DEFAULT_PROBLEMS = ("paper-admissible", "i4-car", "i3-car", "v6-60", "i4-car-robust")
@@ -132,60 +133,6 @@ def markdown(records: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def at_bounds(problem: Problem, design: np.ndarray, share: float = 1e-3) -> tuple[int, int]:
-    """(non-periodic variables within ``share`` of their range from a bound, how many there are).
-
-    The lead angles (±180°) are periodic and not counted; the stiffness variables are measured
-    on their log scale, the axis the optimiser moves on.
-    """
-    space = problem.space
-    periodic = np.zeros(space.dim, dtype=bool)
-    periodic[6 * space.n_mounts : 6 * space.n_mounts + space.n_cylinders] = True
-    a = space.to_normalized(np.asarray(design, dtype=float))
-    near = (np.abs(np.abs(a) - 1.0) <= 2.0 * share) & ~periodic
-    return int(near.sum()), int((~periodic).sum())
-
-
-def best_known_report(names: list[str]) -> list[dict[str, Any]]:
-    """Per problem with a best known: value, agreement of the starts, feasibility, rigid-body
-    modes and variables at bounds of the best-known design (from results/best_known.json)."""
-    from mount_env.problems.suite import BEST_KNOWN_PATH
-    from mount_env.response import rigid_body_modes
-
-    entries = json.loads(BEST_KNOWN_PATH.read_text(encoding="utf-8"))
-    rows = []
-    for name in names:
-        entry = entries.get(name)
-        if entry is None or "value" not in entry:
-            continue
-        problem = problems.get(name)
-        x = np.asarray(entry["design"], dtype=float)
-        ev = problem.evaluate(x)
-        rigid = any(
-            bool(np.any(rigid_body_modes(x, e, space=problem.space))) for e in problem.scenarios
-        )
-        n_at, n_free = at_bounds(problem, x)
-        rows.append(
-            {
-                "problem": name,
-                "value": float(ev.value[0]),
-                "feasible": bool(ev.feasible[0]),
-                "rigid_body_mode": rigid,
-                "at_bounds": n_at,
-                "non_periodic": n_free,
-                "starts": entry["starts"],
-                "feasible_starts": entry["feasible_starts"],
-                "all_starts_value": entry["all_starts_value"],
-                "budget_per_start": entry["budget_per_start"],
-                "wall_time_s": entry.get("wall_time_s"),
-                "constraints": dict(
-                    zip(problem.constraint_names, ev.constraints[0].tolist(), strict=True)
-                ),
-            }
-        )
-    return rows
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="experiments/calibrate_problems.py", description=__doc__)
     parser.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS))
@@ -196,14 +143,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--best-known",
         action="store_true",
-        help="instead: report the best-known designs of --problems (best_known_report.json)",
+        help=f"instead: report the best-known designs of --problems ({REPORT_NAME}; "
+        "mount_env.benchmark.best_known.best_known_report, as best_known.py --report)",
     )
     args = parser.parse_args(argv)
     if args.best_known:
-        rows = best_known_report([n for n in args.problems.split(",") if n])
-        args.out.mkdir(parents=True, exist_ok=True)
-        target = args.out / "best_known_report.json"
-        target.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+        names = [n for n in args.problems.split(",") if n]
+        try:
+            for name in names:
+                problems.get(name)
+        except (problems.PluginError, ValueError) as error:
+            print(f"error: --problems: {error}", file=sys.stderr)
+            return 2
+        try:
+            rows = best_known_report(names)
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        write_report(rows, args.out / REPORT_NAME)
         for row in rows:
             print(json.dumps(row))
         return 0

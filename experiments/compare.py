@@ -1,12 +1,15 @@
-"""Benchmark every registered optimiser on the same environment: tables and plots.
+"""Benchmark every registered optimiser on every problem of the suite: tables and plots.
 
-    python experiments/compare.py [--optimizers "aca,aca(p_m=0.02),cmaes,..."] [--budget 2000]
-        [--seeds 5] [--env mount_env/EngineMount-v0] [--out results/compare] [--workers N]
+    python experiments/compare.py [--problems paper,i4-car,...] [--optimizers "aca,cmaes,..."]
+        [--budget-per-dim 100 | --budget N] [--seeds 5] [--out results/suite] [--workers N]
         [--scheduler tcp://HOST:PORT] [--connect-timeout 10] [--worker-timeout 60] [--fresh]
+    python experiments/compare.py --env mount_env/EngineMount-v0 [--budget 2000] ...
+    python experiments/compare.py --problem NAME ...
 
-Finished runs are kept in OUT/runs.jsonl; a rerun skips them. The committed tables
-(results.md/.csv) depend only on the runs; wall times go to timings.md/.csv. See --help for
-every flag.
+Without --env or --problem it runs the suite (every registered problem, or --problems) into
+results/suite; with one of them, one target into results/compare. Finished runs are kept in
+OUT/runs.jsonl; a rerun skips them. The committed tables (results.md/.csv, the plots) depend only
+on the runs; wall times go to timings.md/.csv. See --help for every flag.
 """
 
 import sys

@@ -14,26 +14,38 @@ lists it with status ``broken: <reason>``, and naming it (:func:`get`, and so ``
 ``minimize``) raises :class:`PluginError` naming the plugin and the original exception, every
 time. The built-ins and the other plugins work as before: a plugin is never silently missing, and
 never takes the others down with it.
+
+A plugin whose *optional dependency* is not installed is neither: its module calls
+:func:`requires` at import, which raises :class:`OptionalDependencyMissing`. The registry then
+leaves it out of :func:`available`, and naming it raises :class:`MissingDependencyError` saying
+what to install (the in-project wrappers of nevergrad and optuna need
+``pip install 'mount-env[extra-optimizers]'``). Only a missing module counts: any other import
+failure, of the dependency itself included, still makes the plugin broken.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.metadata
 import inspect
 from collections.abc import Callable, Mapping
-from types import MappingProxyType
+from types import MappingProxyType, ModuleType
 from typing import Any, NamedTuple, TypeVar
 
 from .base import KINDS, Optimizer, Option
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "EXTRA_OPTIMIZERS",
     "Catalogue",
+    "MissingDependencyError",
     "OptimizerInfo",
+    "OptionalDependencyMissing",
     "PluginError",
     "available",
     "get",
     "register",
+    "requires",
 ]
 
 ENTRY_POINT_GROUP = "mount_env.optimizers"
@@ -42,12 +54,47 @@ _REGISTRY: dict[str, type[Optimizer]] = {}
 _LOADED_ENTRY_POINTS: set[str] = set()
 #: Entry-point name -> the error its loading raised; kept so that naming it raises it again.
 _BROKEN: dict[str, PluginError] = {}
+#: Entry-point name -> why it is absent: an optional dependency is not installed.
+_MISSING: dict[str, OptionalDependencyMissing] = {}
+
+#: How to install the optional dependencies of the in-project wrappers (nevergrad, optuna).
+EXTRA_OPTIMIZERS = "pip install 'mount-env[extra-optimizers]'"
 
 T = TypeVar("T", bound=type[Optimizer])
 
 
 class PluginError(RuntimeError):
     """A third-party optimiser's entry point could not be loaded or registered."""
+
+
+class MissingDependencyError(PluginError):
+    """The optimiser named is a plugin whose optional dependency is not installed."""
+
+
+class OptionalDependencyMissing(ImportError):
+    """Raised by a plugin module, at import, when a package it needs is not installed.
+
+    ``module`` is the missing module, ``install`` the command that installs it.
+    """
+
+    def __init__(self, module: str, install: str) -> None:
+        super().__init__(f"the Python package {module!r} is not installed; {install}", name=module)
+        self.module = module
+        self.install = install
+
+
+def requires(module: str, install: str = EXTRA_OPTIMIZERS) -> ModuleType:
+    """Import ``module`` for a plugin; if it is not installed, raise OptionalDependencyMissing.
+
+    Only ``module`` itself (or a parent package) being absent counts as missing; an installed
+    package that fails to import raises its own error, so its plugin is reported broken.
+    """
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name is None or not (module == exc.name or module.startswith(f"{exc.name}.")):
+            raise
+        raise OptionalDependencyMissing(module, install) from exc
 
 
 _NO_OPTIONS: Mapping[str, Option] = MappingProxyType({})
@@ -186,6 +233,8 @@ def _load_one(ep: importlib.metadata.EntryPoint) -> None:
     label = f"entry point {ep.name!r} = {ep.value!r} (group {ENTRY_POINT_GROUP!r})"
     try:
         obj = ep.load()
+    except OptionalDependencyMissing:
+        raise
     except Exception as exc:
         raise PluginError(f"optimiser plugin {label} failed to load: {exc!r}") from exc
     if inspect.isclass(obj):
@@ -208,13 +257,18 @@ def _load_one(ep: importlib.metadata.EntryPoint) -> None:
 
 
 def _load_entry_points() -> None:
-    """Load every entry point not yet tried; a failure marks that plugin broken, no other."""
+    """Load every entry point not yet tried; a failure marks that plugin broken, no other.
+
+    A plugin whose optional dependency is missing is set aside instead (see the module doc).
+    """
     for ep in _entry_points():
         if ep.name in _LOADED_ENTRY_POINTS:
             continue
         _LOADED_ENTRY_POINTS.add(ep.name)
         try:
             _load_one(ep)
+        except OptionalDependencyMissing as exc:
+            _MISSING[ep.name] = exc
         except PluginError as exc:
             _BROKEN[ep.name] = exc
 
@@ -229,7 +283,8 @@ def available() -> Catalogue:
     """Every optimiser: name -> (description, kind, options, status, handles_constraints).
 
     It prints as a table. Broken plugins are listed too, with status ``broken: <reason>``; use
-    ``available().usable()`` for the ones that can run.
+    ``available().usable()`` for the ones that can run. Plugins whose optional dependency is not
+    installed are not listed (naming one says what to install).
     """
     _load_entry_points()
     infos = {
@@ -251,17 +306,32 @@ def available() -> Catalogue:
 def get(name: str) -> type[Optimizer]:
     """The optimiser class registered as ``name``; an unknown name lists the known ones.
 
-    A broken plugin raises its :class:`PluginError` (the plugin and the original exception).
+    A broken plugin raises its :class:`PluginError` (the plugin and the original exception); a
+    plugin whose optional dependency is missing raises :class:`MissingDependencyError` saying
+    what to install.
     """
     _load_entry_points()
     if isinstance(name, str) and name in _BROKEN and name not in _REGISTRY:
         error = _BROKEN[name]
         raise PluginError(str(error)) from error.__cause__
+    if isinstance(name, str) and name in _MISSING and name not in _REGISTRY:
+        missing = _MISSING[name]
+        raise MissingDependencyError(
+            f"optimiser {name!r} is a plugin that needs the Python package {missing.module!r}, "
+            f"which is not installed; install it with: {missing.install}"
+        ) from missing
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
         known = ", ".join(sorted(set(_REGISTRY) | set(_BROKEN)))
         raise ValueError(f"unknown optimiser {name!r}; known optimisers: {known}") from None
+
+
+def _version(distribution: str) -> str:
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def provider(name: str) -> tuple[str, str]:
@@ -270,14 +340,15 @@ def provider(name: str) -> tuple[str, str]:
     Built-ins come from ``mount-env``; an entry-point plugin from its entry point's distribution;
     a class registered with :func:`register` elsewhere from the distribution owning its top-level
     module, else ``(module, "unknown")``. A stored run then goes stale when its plugin is upgraded.
+    An in-project wrapper of another library names it in a ``wraps`` class attribute (distribution
+    names); its version then carries theirs, ``0.1.0+nevergrad-1.0.12``, since upgrading the
+    wrapped library changes the runs as much as upgrading a plugin does.
     """
     cls = get(name)
     module = cls.__module__
     if module == __package__ or module.startswith(f"{__package__}."):
-        try:
-            return "mount-env", importlib.metadata.version("mount-env")
-        except importlib.metadata.PackageNotFoundError:
-            return "mount-env", "unknown"
+        wrapped = "".join(f"+{dist}-{_version(dist)}" for dist in getattr(cls, "wraps", ()))
+        return "mount-env", _version("mount-env") + wrapped
     for ep in _entry_points():
         dist = getattr(ep, "dist", None)
         if ep.name == name and dist is not None:

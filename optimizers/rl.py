@@ -9,6 +9,13 @@ On a sequential environment (``EngineMountRefine-v0``: the action is a move, not
 agent trains on its steps all the same; the runner then reports the best design *visited*
 (``info["design"]``), and the final evaluation is one step of the final policy from a fresh reset.
 
+With ``n_envs`` > 1 the agent trains on ``n_envs`` one-step environments at once over the
+objective itself (:func:`objective_vec_env`): each step scores the ``n_envs`` actions in one
+batched objective call (for a design environment, its ``reward_batch``), and the observation is a
+constant, as in :class:`OneStepEnv`. The step that would pass the training steps is cut to them,
+so the budget is spent exactly. A sequential environment (whose steps cannot be batched through
+the objective) trains only with ``n_envs`` = 1.
+
 SB3 seeds Python's, numpy's and torch's global generators from its ``seed``; those states are
 saved and restored around the run, so a run leaves the caller's global random state as it was.
 stable-baselines3 (and torch) are imported only when an RL run starts.
@@ -17,6 +24,7 @@ stable-baselines3 (and torch) are imported only when an RL run starts.
 from __future__ import annotations
 
 import abc
+import functools
 import random
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,7 +37,7 @@ from .base import BudgetedObjective, Optimizer, Option
 from .registry import register
 from .runner import BudgetedEnv
 
-__all__ = ["PPO", "SAC", "OneStepEnv"]
+__all__ = ["PPO", "SAC", "OneStepEnv", "objective_vec_env"]
 
 
 class OneStepEnv(gym.Env):
@@ -47,6 +55,80 @@ class OneStepEnv(gym.Env):
     def step(self, action: Any) -> Any:
         value = float(self.objective(np.asarray(action, dtype=float).reshape(1, -1))[0])
         return np.zeros(1, dtype=np.float32), -value, True, False, {"value": value}
+
+
+def objective_vec_env(objective: BudgetedObjective, n_envs: int, limit: int | None = None) -> Any:
+    """``n_envs`` :class:`OneStepEnv` of ``objective`` as one SB3 ``VecEnv``, batched.
+
+    It returns what ``DummyVecEnv([lambda: OneStepEnv(objective)] * n_envs)`` would (zero
+    observations, reward −value, every step done, infos ``{"value", "TimeLimit.truncated",
+    "terminal_observation"}``) but scores the ``n_envs`` actions in ONE objective call. After
+    ``limit`` evaluations in all, the rows beyond it are not evaluated: they get reward 0 and no
+    ``"value"``, for the step that crosses the limit is the last one an agent should take (the
+    plugins' callback stops training there, before the step is stored).
+    """
+    return _objective_vec_env_class()(objective, n_envs, limit)
+
+
+@functools.cache
+def _objective_vec_env_class() -> type:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    class ObjectiveVecEnv(VecEnv):
+        def __init__(self, objective: BudgetedObjective, n_envs: int, limit: int | None) -> None:
+            self.objective = objective
+            self.limit = limit
+            self.evaluated = 0
+            single = OneStepEnv(objective)
+            super().__init__(n_envs, single.observation_space, single.action_space)
+            self._actions: np.ndarray | None = None
+
+        def reset(self) -> np.ndarray:
+            self._reset_seeds()
+            self._reset_options()
+            self.reset_infos = [{} for _ in range(self.num_envs)]
+            return np.zeros((self.num_envs, 1), dtype=np.float32)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = actions
+
+        def step_wait(self) -> Any:
+            n = self.num_envs
+            actions = np.asarray(self._actions, dtype=float).reshape(n, self.objective.dim)
+            fit = n if self.limit is None else max(0, min(n, self.limit - self.evaluated))
+            values = self.objective(actions[:fit]) if fit else np.empty(0)
+            self.evaluated += fit
+            rewards = np.zeros(n, dtype=np.float32)
+            rewards[:fit] = -values
+            infos: list[dict[str, Any]] = [
+                {"TimeLimit.truncated": False, "terminal_observation": np.zeros(1, np.float32)}
+                for _ in range(n)
+            ]
+            for i in range(fit):
+                infos[i] = {"value": float(values[i]), **infos[i]}
+            obs = np.zeros((n, 1), dtype=np.float32)
+            return obs, rewards, np.ones(n, dtype=np.bool_), infos
+
+        def close(self) -> None:
+            pass
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+            if attr_name == "render_mode":
+                return [None for _ in self._get_indices(indices)]
+            raise AttributeError(f"ObjectiveVecEnv has no sub-environment attribute {attr_name!r}")
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            raise NotImplementedError(f"ObjectiveVecEnv: set_attr({attr_name!r}) is not supported")
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kw: Any) -> Any:
+            raise NotImplementedError(
+                f"ObjectiveVecEnv: env_method({method_name!r}) is not supported"
+            )
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [False for _ in self._get_indices(indices)]
+
+    return ObjectiveVecEnv
 
 
 @contextmanager
@@ -70,6 +152,12 @@ def _isolated_global_state() -> Iterator[None]:
 _COMMON: dict[str, Option] = {
     "learning_rate": Option(3e-4, "Adam learning rate", "float", low=0.0, low_open=True),
     "net_arch": Option((32, 32), "hidden layer sizes of policy and value networks", "ints"),
+    "n_envs": Option(
+        1,
+        "parallel one-step environments; their actions are scored in one batched call",
+        "int",
+        low=1,
+    ),
 }
 
 
@@ -93,15 +181,32 @@ class _StableBaselines(Optimizer):
             def _on_step(self) -> bool:
                 return self.num_timesteps < self.steps
 
-        train_env = BudgetedEnv(env, objective) if env is not None else OneStepEnv(objective)
+        n_envs = self.config["n_envs"]
         train_steps = self.budget - 1
+        if n_envs > 1:
+            if objective.designs_from_steps:
+                raise objective._fail(
+                    ValueError(
+                        f"{self.name}: option 'n_envs'={n_envs} needs a design environment or a "
+                        "plain objective (its actions scored in one batched call); on a "
+                        "sequential environment, whose steps are moves, use n_envs=1"
+                    )
+                )
+            train_env: Any = objective_vec_env(objective, n_envs, limit=train_steps)
+        elif env is not None:
+            train_env = BudgetedEnv(env, objective)
+        else:
+            train_env = OneStepEnv(objective)
         seed = int(self.rng.integers(2**31 - 1))
         self.extra["training_steps"] = train_steps
         with _isolated_global_state():
             model = self._model(train_env, seed, train_steps)
             if train_steps > 0:
                 model.learn(total_timesteps=train_steps, callback=StopAfter(train_steps))
-            obs, _ = train_env.reset()
+            if n_envs > 1:
+                obs = np.zeros(1, dtype=np.float32)
+            else:
+                obs, _ = train_env.reset()
             action, _ = model.predict(obs, deterministic=True)
         action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
         self.extra["final_action"] = action[0].tolist()
@@ -125,7 +230,7 @@ class PPO(_StableBaselines):
     description = "PPO (stable-baselines3) trained for the budget in environment steps"
     options: ClassVar[dict[str, Option]] = {
         **_COMMON,
-        "n_steps": Option(64, "environment steps per rollout", "int", low=2),
+        "n_steps": Option(64, "steps per rollout and environment", "int", low=2),
         "batch_size": Option(32, "minibatch size", "int", low=2),
         "n_epochs": Option(5, "optimisation epochs per rollout", "int", low=1),
         "ent_coef": Option(0.0, "entropy bonus", "float", low=0.0),
@@ -136,9 +241,10 @@ class PPO(_StableBaselines):
         from stable_baselines3 import PPO as SB3PPO
 
         c = self.config
-        n_steps, batch_size = c["n_steps"], c["batch_size"]
-        if train_steps < n_steps:  # a small budget: one rollout of it all, one full batch
-            n_steps = batch_size = max(2, train_steps)
+        n_steps, batch_size, n_envs = c["n_steps"], c["batch_size"], c["n_envs"]
+        if train_steps < n_steps * n_envs:  # a small budget: one rollout of it all, one batch
+            n_steps = max(2, -(-train_steps // n_envs))
+            batch_size = n_steps * n_envs
         self.extra.update(n_steps_used=n_steps, batch_size_used=batch_size)
         return SB3PPO(
             "MlpPolicy",

@@ -119,7 +119,18 @@ def test_small_comparison_writes_consistent_outputs_and_a_rerun_runs_nothing(tmp
 SCRIPTS = {
     "compare": (
         COMPARE,
-        ["--optimizers", "random,aca", "--budget", "400", "--seeds", "4", "--workers", "1"],
+        [
+            "--env",
+            "mount_env/EngineMount-v0",
+            "--optimizers",
+            "random,aca",
+            "--budget",
+            "400",
+            "--seeds",
+            "4",
+            "--workers",
+            "1",
+        ],
         8,
     ),
     "reproduce_paper": (

@@ -377,15 +377,22 @@ def test_a_plugin_problem_runs_through_compare(problem_plugin, tmp_path, capsys)
     assert "problem `paper-slow`" in text and "median D (µm)" in text
 
 
-def test_compare_refuses_an_unknown_problem_and_rl_optimisers_on_a_problem(tmp_path, capsys):
+def test_compare_refuses_an_unknown_problem(tmp_path, capsys):
     from mount_env.benchmark import comparison
 
     assert comparison.main(["--problem", "nope", "--out", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err
     assert "--problem: unknown problem 'nope'; known problems:" in err and "paper" in err
-    code = comparison.main(["--problem", "paper", "--optimizers", "ppo", "--out", str(tmp_path)])
-    assert code == 2
-    assert "RL optimiser" in capsys.readouterr().err
+
+
+def test_an_rl_optimiser_runs_on_a_constrained_problem_within_its_budget():
+    """PPO trains on the problem's objective (a one-step environment) and reports feasibility."""
+    problem = problems.get("paper-admissible")
+    run = optimizers.minimize("ppo", problem, problem.dim, budget=40, seed=0)
+    assert run.evaluations == 40
+    if run.feasible_found:
+        design = problem.space.to_physical(run.best_feasible_x[None])
+        assert problem.evaluate(design).value[0] == pytest.approx(run.best_feasible_value)
 
 
 @pytest.mark.parametrize(

@@ -170,7 +170,10 @@ def test_the_sag_limit_binds_at_the_best_known(car):
     assert np.all(softer.constraints[0, sag] > 0.0)
 
 
-def test_the_best_known_is_feasible_rigid_and_mostly_off_its_bounds(car):
+@pytest.mark.parametrize("name", ("paper-admissible", *CAR_PROBLEMS))
+def test_the_best_known_is_feasible_rigid_and_mostly_off_its_bounds(name):
+    """Issue 12's test of every constrained problem's best known (found by 8 long runs)."""
+    car = problems.get(name)
     if car.best_known is None:
         pytest.skip(f"{car.name} has no best known yet")
     x = np.array(car.best_known.design)
@@ -206,20 +209,12 @@ def test_the_readme_documents_every_car_problem():
 # --- the best-known search ----------------------------------------------------------------------
 
 
-def _script(name: str):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"suite_{name}", ROOT / "experiments" / name)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_best_known_on_a_problem_writes_an_entry_the_problem_reads(tmp_path, capsys):
     from mount_env.problems.suite import _best_known
 
     out = tmp_path / "best_known.json"
-    script = _script("best_known.py")
+    from mount_env.benchmark import best_known as script
+
     flags = ["--problem", "i4-car", "--budget", "2000", "--starts", "2", "--workers", "1"]
     assert script.main([*flags, "--no-progress", "--out", str(out)]) == 0
     entry = json.loads(out.read_text(encoding="utf-8"))["i4-car"]
@@ -236,7 +231,8 @@ def test_best_known_on_a_problem_writes_an_entry_the_problem_reads(tmp_path, cap
 
 
 def test_best_known_refuses_an_unknown_problem(tmp_path, capsys):
-    script = _script("best_known.py")
+    from mount_env.benchmark import best_known as script
+
     code = script.main(["--problem", "no-such", "--out", str(tmp_path / "b.json")])
     assert code == 2
     err = capsys.readouterr().err

@@ -1,10 +1,10 @@
-"""experiments/reproduce_paper.py on a tiny budget: every output, its agreement with the physics
-and the store, resumability (rerun, SIGKILL) and the command-line errors."""
+"""mount_env.benchmark.paper (experiments/reproduce_paper.py) on a tiny budget: every output, its
+agreement with the physics and the store, resumability (rerun, SIGKILL) and the command-line
+errors."""
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import os
@@ -13,12 +13,12 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
 
 from mount_env import PAPER_DESIGNS, PAPER_ENGINE, mount_peaks, peak_displacement
+from mount_env.benchmark import paper
 from mount_env.excitation import force_harmonics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,18 +26,6 @@ SCRIPT = ROOT / "experiments" / "reproduce_paper.py"
 TINY = ["--budget", "60", "--seeds", "1", "--runs", "2", "--workers", "1", "--no-progress"]
 N_RECORDS = 2 * (16 * 1 + 1)
 """Two variants × (16 cells × 1 seed + the second of the two runs at P_c = 0.8, P_m = 0.05)."""
-
-
-def _load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-paper = _load_script()
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:

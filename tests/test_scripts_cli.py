@@ -6,41 +6,28 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
-import importlib.util
 import io
 import json
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 from filelock import FileLock
 
-from mount_env.benchmark import comparison
+from mount_env.benchmark import best_known, comparison, paper
 from optimizers import registry
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--budget", "60", "--seeds", "1", "--workers", "1", "--no-progress"]
 
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"script_{name}", ROOT / "experiments" / name)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-paper = _load("reproduce_paper.py")
-best_known = _load("best_known.py")
 MAINS = {"compare": comparison.main, "reproduce_paper": paper.main, "best_known": best_known.main}
 
 
 def _call(script: str, argv: list[str]) -> tuple[int, str, str]:
+    if script == "compare" and not {"--env", "--problem", "--problems"} & set(argv):
+        argv = ["--env", comparison.DEFAULT_ENV, *argv]  # the one-environment mode, not the suite
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
@@ -192,13 +179,14 @@ def test_best_known_refuses_an_out_file_it_cannot_update(tmp_path, content, need
     out.write_text(content)
     _fails(
         "best_known",
-        ["--budget", "50", "--starts", "1", "--out", str(out)],
+        ["--env", comparison.DEFAULT_ENV, "--budget", "50", "--starts", "1", "--out", str(out)],
         "--out",
         str(out),
         needle,
     )
     assert out.read_text() == content and sorted(tmp_path.iterdir()) == [out]
     _fails("best_known", ["--budget", "50", "--out", str(tmp_path)], "--out", "is a folder")
+    _fails("best_known", ["--problem", "i4-car", "--out", str(out)], "--out", needle)
 
 
 def test_best_known_writes_and_keeps_other_environments(tmp_path):
@@ -207,13 +195,17 @@ def test_best_known_writes_and_keeps_other_environments(tmp_path):
     out.write_text(json.dumps(other))
     code, stdout, stderr = _call(
         "best_known",
-        ["--budget", "60", "--starts", "2", "--workers", "1", "--no-progress", "--out", str(out)],
+        [
+            *("--env", comparison.DEFAULT_ENV, "--budget", "60", "--starts", "2"),
+            *("--workers", "1", "--no-progress", "--out", str(out)),
+        ],
     )
     assert code == 0, stderr
     entries = json.loads(out.read_text())
     assert entries["elsewhere/Env-v0"] == other["elsewhere/Env-v0"]
     entry = entries["mount_env/EngineMount-v0"]
     assert entry["D_um"] == min(entry["all_starts_D_um"]) and len(entry["all_starts_D_um"]) == 2
+    assert entry["command"].endswith(f"--env {comparison.DEFAULT_ENV} --budget 60 --starts 2")
     assert f"{entry['D_um']:.4f} µm" in stdout
     assert len((tmp_path / "best_known_runs.jsonl").read_text().splitlines()) == 2
 

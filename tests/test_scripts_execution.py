@@ -25,6 +25,8 @@ ENV = "mount_env/EngineMount-v0"
 SCRIPTS = {
     "compare": [
         "experiments/compare.py",
+        "--env",
+        ENV,
         "--optimizers",
         "random",
         "--budget",
@@ -41,7 +43,7 @@ SCRIPTS = {
         "--runs",
         "1",
     ],
-    "best_known": ["experiments/best_known.py", "--budget", "40", "--starts", "1"],
+    "best_known": ["experiments/best_known.py", "--env", ENV, "--budget", "40", "--starts", "1"],
 }
 
 
@@ -216,7 +218,8 @@ def test_pool_workers_are_warm_before_their_first_timed_job(tmp_path, monkeypatc
 def test_two_processes_on_one_store_never_run_a_job_twice(tmp_path):
     out = tmp_path / "cmp"
     command = [
-        sys.executable, "experiments/compare.py", "--optimizers", "aca", "--budget", "20000",
+        sys.executable, "experiments/compare.py", "--env", ENV, "--optimizers", "aca",
+        "--budget", "20000",
         "--seeds", "6", "--workers", "1", "--no-progress", "--out", str(out),
     ]  # fmt: skip
     first = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -343,6 +343,8 @@ def compress_trace(best_so_far: np.ndarray) -> list[list[float]]:
 def expand_trace(trace: Sequence[Sequence[float]], length: int) -> np.ndarray:
     """Best so far after 1 … length evaluations (NaN before the first)."""
     out = np.full(length, np.nan)
+    if not trace:  # a run that found no feasible design: no best so far at any count
+        return out
     for (count, value), following in zip(trace, [*trace[1:], [length + 1, np.nan]], strict=True):
         start, stop = int(count) - 1, min(int(following[0]) - 1, length)
         out[start:stop] = value
@@ -369,6 +371,22 @@ def _torch_threads(kind: str) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(previous)
+
+
+@contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """One BLAS thread during a job, wherever it runs.
+
+    Jobs already run one per core; BLAS threads on top of them contend, and the small dense
+    algebra of CMA-ES (an eigendecomposition of the dim × dim covariance every few generations)
+    then runs 4–8 times slower (cmaes on i4-car at 3100 evaluations: 9.3 s with two OpenBLAS
+    threads, 2.0 s with one, on this 2-core machine). The same limit on every executor keeps
+    their results alike.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def run_job(spec: dict[str, Any]) -> dict[str, Any]:
@@ -404,7 +422,7 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     if job.env_id:
         env = gym.make(job.env_id)
         try:
-            with _torch_threads(kind):
+            with _torch_threads(kind), _one_blas_thread():
                 result = optimizers.run(
                     job.optimizer, env, budget=job.budget, seed=job.seed, **job.options
                 )
@@ -414,9 +432,10 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
         from mount_env import problems
 
         problem = problems.get(job.problem)
-        result = optimizers.minimize(
-            job.optimizer, problem, problem.dim, budget=job.budget, seed=job.seed, **job.options
-        )
+        with _one_blas_thread():
+            result = optimizers.minimize(
+                job.optimizer, problem, problem.dim, budget=job.budget, seed=job.seed, **job.options
+            )
     if to_jsonable(dict(result.options)) != job.resolved_options:
         raise RuntimeError(
             f"{job.label}: the run used options {to_jsonable(dict(result.options))}, but the "

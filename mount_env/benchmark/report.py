@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import io
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,9 @@ __all__ = [
     "plot_convergence",
     "plot_ecdf",
     "timings_table",
+    "wall_time_shares",
     "write_csv",
+    "write_grouped_csv",
 ]
 
 
@@ -35,19 +36,29 @@ def _p_value(value: float | None) -> str:
 
 
 def markdown_table(
-    rows: Sequence[SummaryRow], target_value: float, symbol: str = "D", unit: str = "µm"
+    rows: Sequence[SummaryRow],
+    target_value: float | None,
+    symbol: str = "D",
+    unit: str = "µm",
+    *,
+    feasible_column: bool | None = None,
 ) -> str:
     """The comparison table, one row per optimiser, best first; values are the best *feasible*
     ones, labelled with the problem's objective ``symbol`` and ``unit``. A column "feasible"
-    (share of runs that found a feasible design) is added when some run found none.
+    (share of runs that found a feasible design) is added when ``feasible_column`` is true, or,
+    by default (None), when some run found none. ``target_value`` None (a problem with neither a
+    best known nor a feasible run) shows the target column as "—".
 
     Only what the runs determine: the same runs give the same table on any machine. The wall
     times, which depend on the machine, are in :func:`timings_table`.
     """
-    feasible = any(row.feasible_rate < 1.0 for row in rows)
+    if feasible_column is None:
+        feasible_column = any(row.feasible_rate < 1.0 for row in rows)
+    feasible = feasible_column
+    reached = "target" if target_value is None else f"{target_value:.2f} {unit}"
     lines = [
         f"| optimiser | runs | median {symbol} ({unit}) [IQR] | best {symbol} ({unit}) "
-        f"| reached {target_value:.2f} {unit} | median evals to target | rank-sum p vs best |"
+        f"| reached {reached} | median evals to target | rank-sum p vs best |"
         + (" feasible |" if feasible else ""),
         "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if feasible else ""),
     ]
@@ -55,7 +66,8 @@ def markdown_table(
         lines.append(
             f"| {row.optimizer} | {row.runs} | {row.median_value:.2f} "
             f"[{row.q25_value:.2f}, {row.q75_value:.2f}] | {row.best_value:.2f} "
-            f"| {row.success_rate:.0%} | {_number(row.median_evals_to_target, 0)} "
+            f"| {'—' if target_value is None else f'{row.success_rate:.0%}'} "
+            f"| {_number(row.median_evals_to_target, 0)} "
             f"| {_p_value(row.p_value_vs_best)} |"
             + (f" {row.feasible_rate:.0%} |" if feasible else "")
         )
@@ -96,6 +108,43 @@ def write_csv(
     atomic_write_text(path, buffer.getvalue())
 
 
+def write_grouped_csv(
+    path: Path,
+    groups: Sequence[tuple[Mapping[str, Any], Sequence[SummaryRow]]],
+    fields: Sequence[str] | None = None,
+    first: Sequence[str] = ("problem",),
+) -> None:
+    """Several tables in one CSV: each group's rows with its constant columns (e.g. its problem).
+
+    The columns named in ``first`` lead, then the row's ``fields`` (as in :func:`write_csv`),
+    then the remaining constants. Every group must have the same constant columns.
+    """
+    if fields is None:
+        fields = [f for f in SummaryRow.__dataclass_fields__ if f != "median_wall_time_s"]
+    keys = [list(extra) for extra, _ in groups]
+    if any(sorted(k) != sorted(keys[0]) for k in keys):
+        raise ValueError(f"every group needs the same constant columns, got {keys}")
+    rest = [k for k in (keys[0] if keys else []) if k not in first]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=[*first, *fields, *rest], lineterminator="\n")
+    writer.writeheader()
+    for extra, rows in groups:
+        for row in rows:
+            values = {k: ("" if v is None else v) for k, v in row.as_dict().items() if k in fields}
+            writer.writerow({**values, **extra})
+    atomic_write_text(path, buffer.getvalue())
+
+
+def wall_time_shares(records: Sequence[Mapping[str, Any]]) -> list[tuple[str, int, float, float]]:
+    """(optimiser, runs, total wall time in s, share of all runs' time), most expensive first."""
+    totals: dict[str, list[float]] = {}
+    for record in records:
+        totals.setdefault(record["optimizer"], []).append(float(record["wall_time_s"]))
+    grand = sum(sum(t) for t in totals.values()) or 1.0
+    out = [(name, len(t), float(sum(t)), float(sum(t)) / grand) for name, t in totals.items()]
+    return sorted(out, key=lambda item: -item[2])
+
+
 def _figure(width: float = 7.0, height: float = 4.5) -> tuple[Any, Any]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -122,30 +171,37 @@ def plot_convergence(
 ) -> None:
     """Median best-feasible-so-far value against evaluations (log x) with the interquartile band.
 
-    ``value_label`` is the problem's objective name and unit (``Problem.value_label``).
+    A run that has found no feasible design yet counts as +inf, as in the tables: the median is
+    drawn from the evaluation at which half the runs have a feasible design (so it never rises),
+    and the band where both quartiles are finite. ``value_label`` is the problem's objective
+    name and unit (``Problem.value_label``).
     """
     figure, axes = _figure()
     evaluations = np.arange(1, budget + 1)
+    drawn = best_known is not None
     for name, runs in group_by_optimizer(records).items():
         best = best_so_far_matrix(runs, budget)
-        # before a run's first feasible design its best so far is NaN: an all-NaN column is a
-        # gap in the plot, not an error
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            median = np.nanmedian(best, axis=0)
-            low, high = np.nanpercentile(best, [25, 75], axis=0)
+        best[np.isnan(best)] = np.inf  # no feasible design yet
+        with np.errstate(invalid="ignore"):  # inf − inf between two infeasible runs
+            median = np.median(best, axis=0)
+            low, high = np.percentile(best, [25, 75], axis=0)
+        median, low, high = (np.where(np.isfinite(a), a, np.nan) for a in (median, low, high))
+        drawn = drawn or bool(np.isfinite(median).any())
         label = label_of(name, runs) if label_of else f"{name} ({len(runs)} runs)"
         (line,) = axes.plot(evaluations, median, label=label, lw=1.6)
         axes.fill_between(evaluations, low, high, color=line.get_color(), alpha=0.18, lw=0)
     if best_known is not None:
         axes.axhline(best_known, color="k", ls=":", lw=1, label=f"best known {best_known:.2f}")
     axes.set_xscale("log")
-    axes.set_yscale("log")
+    axes.set_xlim(1, max(budget, 2))
+    if drawn:  # a log axis needs something to scale: not so when no median is feasible
+        axes.set_yscale("log")
     axes.set_xlabel("objective evaluations")
     axes.set_ylabel(f"best feasible {value_label} so far")
     axes.set_title(title or "Convergence: median and interquartile range over seeds")
     axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=8)
+    if axes.get_legend_handles_labels()[0]:  # nothing to label when no run found a feasible design
+        axes.legend(fontsize=8)
     figure.tight_layout()
     _save(figure, path)
 

@@ -4,7 +4,8 @@ Importing :mod:`mount_env` registers them (once, however often it is imported or
 
 - ``mount_env/EngineMount-v0``: one design per episode, reward −D in µm;
 - ``mount_env/EngineMountRefine-v0``: bounded refinement moves over ``max_steps`` steps;
-- ``mount_env/EngineMountRandomized-v0``: one design per episode for a randomly drawn engine.
+- ``mount_env/EngineMountRandomized-v0``: one design per episode for a randomly drawn engine
+  (with ``problems=``, of a member drawn from a family of problems, see :data:`FAMILIES`).
 
 Each takes ``problem=`` (a name of :func:`mount_env.problems.names` or a Problem): its space,
 scenarios, objective and constraints; the reward is then −penalized (see :mod:`._core`).
@@ -20,9 +21,11 @@ from ._core import CONTEXT_FIELDS, CONTEXT_SPAN, PEAK_DECADES, PEAK_SCALE_UM, RE
 from .engine_mount import EngineMountEnv, EngineMountVectorEnv
 from .engine_mount_randomized import (
     DEFAULT_ENGINE_RANGES,
+    FAMILIES,
     EngineMountRandomizedEnv,
     EngineMountRandomizedVectorEnv,
     EngineRanges,
+    FamilyLayout,
 )
 from .engine_mount_refine import EngineMountRefineEnv, EngineMountRefineVectorEnv
 
@@ -31,6 +34,7 @@ __all__ = [
     "CONTEXT_SPAN",
     "DEFAULT_ENGINE_RANGES",
     "ENV_IDS",
+    "FAMILIES",
     "PEAK_DECADES",
     "PEAK_SCALE_UM",
     "REWARD_TERMS",
@@ -41,6 +45,7 @@ __all__ = [
     "EngineMountRefineVectorEnv",
     "EngineMountVectorEnv",
     "EngineRanges",
+    "FamilyLayout",
     "register_envs",
 ]
 

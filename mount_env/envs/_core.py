@@ -478,7 +478,12 @@ def merge_infos(
         if isinstance(value, Mapping):
             infos[key] = merge_infos(infos.get(key, {}), value, mask)
         else:
-            array = infos[key] if key in infos else np.zeros_like(value)
+            if key in infos:
+                array = infos[key]
+            elif value.dtype == object:  # as VectorEnv._add_info: None where no env has a value
+                array = np.full(value.shape, None, dtype=object)
+            else:
+                array = np.zeros_like(value)
             array[mask] = value[mask]
             infos[key] = array
         infos[f"_{key}"] = infos.get(f"_{key}", np.zeros(mask.shape, dtype=np.bool_)) | mask
@@ -538,9 +543,10 @@ class MountEnvBase(RewardMixin, gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """The one-design episode's only step: evaluate the clipped action, end the episode."""
         normalized = check_actions(action, self.action_space.shape)
-        batch, rewards = self._evaluate(self.design_space.to_physical(normalized[None]))
+        designs = self._to_designs(normalized[None])
+        batch, rewards = self._evaluate(designs)
         info = row(batch, 0) | (extra or {})
-        self._design = info["design"].copy()
+        self._design = designs[0].copy()
         if self.render_mode == "human":
             self.render()
         return self._context.copy(), float(rewards[0]), True, False, info
@@ -549,9 +555,14 @@ class MountEnvBase(RewardMixin, gym.Env[np.ndarray, np.ndarray]):
     """Whether :meth:`reward_terms` reads the natural frequencies or modal energies; when False,
     ``reward_batch`` skips computing them on a problem without constraints."""
 
+    def _to_designs(self, normalized: np.ndarray) -> np.ndarray:
+        """Physical designs (B, d) of checked, clipped actions (B, action dim): the design space's
+        map, or a family's member taking its entries of the action (EngineMountRandomized-v0)."""
+        return self.design_space.to_physical(normalized)
+
     def _batch_evaluation(self, actions: Any) -> ProblemEvaluation:
-        clipped = check_actions(actions, (None, self.design_space.dim), name="actions")
-        designs = self.design_space.to_physical(clipped)
+        clipped = check_actions(actions, (None, self.action_space.shape[0]), name="actions")
+        designs = self._to_designs(clipped)
         return self._problem_evaluation(designs, with_frequencies=self.needs_frequencies)
 
     def _rewards_only(self, actions: Any) -> np.ndarray:
@@ -749,12 +760,12 @@ class MountVectorEnvBase(RewardMixin, VectorEnv[np.ndarray, np.ndarray, np.ndarr
         from ..render import render_design
 
         engines = self._engines_for_render()
-        return tuple(
-            render_design(
-                self._designs[i] if self._has_design[i] else None,
-                engines[i],
-                self.design_space,
-                title=f"{_title(self)} [{i}]",
-            )
-            for i in range(self.num_envs)
-        )
+        frames = []
+        for i in range(self.num_envs):
+            design, space = self._design_for_render(i)
+            frames.append(render_design(design, engines[i], space, title=f"{_title(self)} [{i}]"))
+        return tuple(frames)
+
+    def _design_for_render(self, i: int) -> tuple[np.ndarray | None, DesignSpace]:
+        """Sub-environment i's last design (None before its first step) and its design space."""
+        return (self._designs[i] if self._has_design[i] else None), self.design_space

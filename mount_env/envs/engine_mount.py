@@ -235,6 +235,11 @@ class EngineMountVectorEnv(MountVectorEnvBase):
     def _episode_batch(self) -> dict[str, Any]:
         return {}
 
+    def _evaluate_actions(self, normalized: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+        """The step's info batch and rewards (N,) for checked, clipped actions (N, action dim)
+        (a family of problems overrides it: one evaluation per member present)."""
+        return self._evaluate(self.design_space.to_physical(normalized), self._episode_scenarios())
+
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -251,9 +256,7 @@ class EngineMountVectorEnv(MountVectorEnvBase):
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         normalized = self._check_batch_actions(actions)
-        batch, rewards = self._evaluate(
-            self.design_space.to_physical(normalized), self._episode_scenarios()
-        )
+        batch, rewards = self._evaluate_actions(normalized)
         batch.update(self._episode_batch())
         done = np.ones(self.num_envs, dtype=np.bool_)
         infos = self._final_infos({}, self._observations, batch, done)

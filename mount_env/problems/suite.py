@@ -51,7 +51,7 @@ def _paper_best_known(path: Path = BEST_KNOWN_PATH) -> BestKnown | None:
         return None
     if not math.isfinite(value) or len(design) != PAPER_SPACE.dim:
         return None
-    return BestKnown(value, tuple(design), "python experiments/best_known.py")
+    return BestKnown(value, tuple(design), f"python experiments/best_known.py --env {PAPER_ENV_ID}")
 
 
 @register("paper")
@@ -68,21 +68,31 @@ def paper() -> Problem:
 
 
 PAPER_ADMISSIBLE_LIMITS = {"f_lo_hz": 1.0, "f_hi_hz": 12.0, "s_max_m": 0.025}
-"""The limits of ``paper-admissible``. Calibration (20 000 uniform random designs, seed 2): the
-median f_1 is 0.44 Hz, f_6 10.9 Hz and the largest sag 60 mm; 1 design in 20 000 is feasible. No
-Table 4 design is (f_1 0.08–1.09 Hz, sag 30–205 mm); the unconstrained best known (90.31 µm) has a
-0.003 Hz mode and sags 27.8 mm, so it violates both; CMA-ES (3000 evaluations, seeds 0, 1) finds
-feasible designs of 90.5–91.2 µm. So the limits exclude the mechanism-like designs the paper
+"""The limits of ``paper-admissible``. Calibration (20 000 uniform random designs, seed 2, on
+:data:`PAPER_ADMISSIBLE_SPACE`): the median f_1 is under 1 Hz (1.6 % of designs reach it), 96 % of
+designs have f_6 ≤ 12 Hz, 0.8 % sag at most 25 mm, and 15 in 20 000 meet all three. No Table 4
+design is feasible (f_1 0.08–1.09 Hz, sag 30–205 mm); CMA-ES on D alone (5000 evaluations, seeds
+0, 1) ends on designs with f_1 under 1 Hz and a sag over 25 mm, while constrained CMA-ES finds
+feasible designs of 90.6–90.7 µm. So the limits exclude the mechanism-like designs the paper
 rewards (a mode under 1 Hz, a sag over 25 mm on these soft mounts) at little cost in D."""
+
+PAPER_ADMISSIBLE_ANGLE_LIMIT_DEG = 45.0
+"""Orientation bounds of ``paper-admissible``. On the paper's ±10° the constrained optimum puts
+every orientation angle on a bound (15 of its 18 non-periodic variables at bounds); at ±45°, as in
+the car problems, it keeps 4 of 18 there (the three y positions on the paper box's y = 0 face)."""
+
+PAPER_ADMISSIBLE_SPACE = DesignSpace.paper(angle_limit_deg=PAPER_ADMISSIBLE_ANGLE_LIMIT_DEG)
+"""The paper's position box and lead angles, orientations ±45°."""
 
 
 @register("paper-admissible")
 def paper_admissible() -> Problem:
-    """The paper's engine and space with a frequency band and a static-deflection limit."""
+    """The paper's engine and position box, with orientations ±45°, a frequency band and a
+    static-deflection limit."""
     lim = PAPER_ADMISSIBLE_LIMITS
     return Problem(
         name="paper-admissible",
-        space=PAPER_SPACE,
+        space=PAPER_ADMISSIBLE_SPACE,
         scenarios=(PAPER_ENGINE,),
         objective="peak_displacement",
         constraints=(

@@ -1,8 +1,11 @@
 #!/bin/sh
-# The best-known search of the car problems (issue 12): 8 IPOP-CMA-ES starts per problem.
+# The best-known search of every constrained problem (issue 12): 8 IPOP-CMA-ES starts per problem,
+# constrained through pycma's augmented Lagrangian. Resumable: finished starts are kept in
+# results/best_known_runs.jsonl and are not rerun. One worker, so that the machine's other core stays free.
 cd "$(dirname "$0")/../.." || exit 1
-.venv/bin/python experiments/best_known.py --problem i4-car --problem i3-car --problem v6-60 \
-    --budget 50000 --starts 8 --workers 2 --no-progress
-.venv/bin/python experiments/best_known.py --problem i4-car-robust \
-    --budget 25000 --starts 8 --workers 1 --no-progress  # see below
-# (run with --workers 1 when it was made; the pool-worker thread clash it hit is fixed)
+run() { .venv/bin/python experiments/best_known.py --no-progress --workers 1 --starts 8 "$@"; }
+run --problem paper-admissible --budget 50000
+run --problem i3-car --budget 150000
+run --problem v6-60 --budget 150000
+run --problem i4-car --budget 100000
+run --problem i4-car-robust --budget 50000

@@ -1,0 +1,445 @@
+"""The best-known search behind ``experiments/best_known.py``: long multi-start runs whose best
+design becomes the reference value of the problems and of the paper's environment.
+
+    python experiments/best_known.py [--problem NAME ...] [--env ENV_ID] [--budget N]
+        [--starts 8] [--report] [--out results/best_known.json] [--workers N]
+        [--scheduler tcp://HOST:PORT] [--connect-timeout 10] [--worker-timeout 60] [--fresh]
+
+Without ``--env`` or ``--problem`` it searches every problem of :func:`default_problems` (every
+registered problem but ``paper``, whose best known is the entry of its environment), each with
+its own budget per start from :data:`BUDGETS` (unlisted problems: :data:`EVALUATIONS_PER_DIM`
+× dim); ``--budget`` sets one budget for all. ``--env`` searches an environment (``--problem
+paper`` is its environment), with :data:`ENV_BUDGET` evaluations per start by default.
+
+Each start is an IPOP-CMA-ES run (restarts with growing population) with its own seed; the best
+design becomes the entry in the JSON file: keyed by env id (``D_um``), or by problem name
+(``value`` in the problem's unit, the best **feasible** design, constrained runs through pycma's
+augmented Lagrangian), with the command that reproduces it and how well the starts agree. The runs
+are kept in best_known_runs.jsonl beside the JSON file, so an interrupted search resumes; each
+target's entry is written as soon as its starts are done. ``--report`` then writes
+``problems/best_known_report.json`` beside the JSON file (:func:`best_known_report`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .comparison import BEST_KNOWN_PATH, DEFAULT_ENV, _single_step_env, _version, read_best_known
+from .jobs import (
+    DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_WORKER_TIMEOUT_S,
+    ENV_PROBLEMS,
+    JobSpec,
+    add_execution_arguments,
+    execute_in,
+    execution_of,
+    execution_settings,
+    open_output,
+    out_path,
+    positive_flag,
+)
+from .store import atomic_write_text
+
+__all__ = [
+    "BUDGETS",
+    "ENV_BUDGET",
+    "EVALUATIONS_PER_DIM",
+    "BestKnownSettings",
+    "Target",
+    "at_bounds",
+    "best_known_report",
+    "budget_for",
+    "default_problems",
+    "main",
+    "parse_args",
+    "run",
+]
+
+OPTIMIZER = "cmaes"
+OPTIONS = {"sigma0": 0.3}
+"""The optimiser and its options: part of every run's store key, so changing them reruns all."""
+STORE_NAME = "best_known_runs.jsonl"
+REPORT_NAME = "best_known_report.json"
+REPORT_PATH = BEST_KNOWN_PATH.parent / "problems" / REPORT_NAME
+"""Where the report of the committed best-known file goes (``<out folder>/problems/``)."""
+SCRIPT = "python experiments/best_known.py"
+DEFAULT_STARTS = 8
+ENV_BUDGET = 40_000
+"""Evaluations per start on an environment (the paper's: all 8 starts agree to 0.0014 µm)."""
+BUDGETS: dict[str, int] = {
+    "paper-admissible": 50_000,
+    "i3-car": 150_000,
+    "v6-60": 150_000,
+    "i4-car": 100_000,
+    "i4-car-robust": 50_000,
+}
+"""Evaluations per start of each built-in problem: more where the 8 starts of a shorter search
+disagreed (i3-car and v6-60 spread 150 % and 250 % over the best at 50 000), fewer where a
+scenario-heavy evaluation is slow (i4-car-robust: 40 scenarios per design)."""
+EVALUATIONS_PER_DIM = 2000
+"""A problem not in :data:`BUDGETS` (a third party's) gets this many evaluations per variable."""
+ENV_OF_PROBLEM = {problem: env_id for env_id, problem in ENV_PROBLEMS.items()}
+"""The problems that are an environment (``paper``): their best known is the environment's."""
+
+
+def budget_for(name: str, dim: int) -> int:
+    """The default evaluations per start of problem ``name`` with ``dim`` variables."""
+    return BUDGETS.get(name, EVALUATIONS_PER_DIM * dim)
+
+
+def default_problems() -> list[str]:
+    """Every registered problem that keeps its own best-known entry, in name order.
+
+    That is each one that has constraints or is not an environment's problem: ``paper``'s best
+    known is its environment's entry (``mount_env.problems.suite``), which ``--env`` computes.
+    Broken plugins are skipped with a warning on stderr.
+    """
+    from mount_env import problems
+
+    names = []
+    for name in problems.names():
+        try:
+            problem = problems.get(name)
+        except problems.PluginError as error:
+            print(f"warning: skipping broken problem {name!r}: {error}", file=sys.stderr)
+            continue
+        if problem.constraints or name not in ENV_OF_PROBLEM:
+            names.append(name)
+    return names
+
+
+@dataclass(frozen=True)
+class Target:
+    """One best-known entry to compute: a problem (by name) or an environment (``env_id``)."""
+
+    name: str
+    """The key of its entry: the problem's name, or the env id."""
+    budget: int
+    env_id: str = ""
+
+    def spec(self, seed: int, version: str) -> JobSpec:
+        """The job of one start. Its key must not change: finished runs are found by it."""
+        if self.env_id:
+            return JobSpec(OPTIMIZER, seed, self.budget, self.env_id, version, dict(OPTIONS))
+        return JobSpec(OPTIMIZER, seed, self.budget, "", version, dict(OPTIONS), problem=self.name)
+
+    def command(self, starts: int) -> str:
+        """The command that computes this entry alone (execution flags do not change it)."""
+        what = f"--env {self.env_id}" if self.env_id else f"--problem {self.name}"
+        return f"{SCRIPT} {what} --budget {self.budget} --starts {starts}"
+
+
+@dataclass(frozen=True)
+class BestKnownSettings:
+    """What one search computes and where (the command line's flags, checked)."""
+
+    targets: tuple[Target, ...]
+    starts: int = DEFAULT_STARTS
+    out: Path = BEST_KNOWN_PATH
+    report: bool = False
+    workers: int = 1
+    scheduler: str | None = None
+    fresh: bool = False
+    progress: bool = True
+    connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
+    worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+
+    @property
+    def report_path(self) -> Path:
+        return Path(self.out).parent / "problems" / REPORT_NAME
+
+
+# --- the report of the best-known designs -------------------------------------------------------
+
+
+def at_bounds(problem: Any, design: np.ndarray, share: float = 1e-3) -> tuple[int, int]:
+    """(non-periodic variables within ``share`` of their range from a bound, how many there are).
+
+    A design pressed on its bounds says the bounds, not the physics, set the best known. The lead
+    angles (±180°) are periodic and not counted; the stiffness variables are measured on their
+    log scale, the axis the optimiser moves on.
+    """
+    space = problem.space
+    periodic = np.zeros(space.dim, dtype=bool)
+    periodic[6 * space.n_mounts : 6 * space.n_mounts + space.n_cylinders] = True
+    a = space.to_normalized(np.asarray(design, dtype=float))
+    near = (np.abs(np.abs(a) - 1.0) <= 2.0 * share) & ~periodic
+    return int(near.sum()), int((~periodic).sum())
+
+
+def best_known_report(
+    names: list[str] | None = None, path: Path = BEST_KNOWN_PATH
+) -> list[dict[str, Any]]:
+    """Per problem with an entry in ``path``: the re-evaluated value, the agreement of the starts,
+    feasibility, rigid-body modes and variables at bounds of its best-known design.
+
+    ``names`` defaults to every registered problem (broken plugins skipped); names without an
+    entry are left out. A design that does not fit its problem is a ValueError naming the file.
+    """
+    from mount_env import problems
+    from mount_env.response import rigid_body_modes
+
+    entries = read_best_known(Path(path))
+    if names is None:
+        names = [n for n in problems.available().usable() if n in entries]
+    rows = []
+    for name in names:
+        entry = entries.get(name)
+        if entry is None or "value" not in entry:
+            continue
+        problem = problems.get(name)
+        x = np.asarray(entry.get("design"), dtype=float)
+        if x.shape != (problem.dim,):
+            raise ValueError(
+                f"best-known file {path}: entry {name!r} has a design of shape {x.shape}, "
+                f"problem {name!r} has {problem.dim} variables"
+            )
+        ev = problem.evaluate(x)
+        rigid = any(
+            bool(np.any(rigid_body_modes(x, e, space=problem.space))) for e in problem.scenarios
+        )
+        n_at, n_free = at_bounds(problem, x)
+        rows.append(
+            {
+                "problem": name,
+                "value": float(ev.value[0]),
+                "feasible": bool(ev.feasible[0]),
+                "rigid_body_mode": rigid,
+                "at_bounds": n_at,
+                "non_periodic": n_free,
+                "starts": entry.get("starts"),
+                "feasible_starts": entry.get("feasible_starts"),
+                "all_starts_value": entry.get("all_starts_value"),
+                "budget_per_start": entry.get("budget_per_start"),
+                "wall_time_s": entry.get("wall_time_s"),
+                "constraints": dict(
+                    zip(problem.constraint_names, ev.constraints[0].tolist(), strict=True)
+                ),
+            }
+        )
+    return rows
+
+
+def write_report(rows: list[dict[str, Any]], path: Path = REPORT_PATH) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(rows, indent=2) + "\n")
+
+
+# --- the search ---------------------------------------------------------------------------------
+
+
+def _problem_entry(target: Target, unit: str, starts: int, records: list[dict]) -> dict | None:
+    """The entry of a problem (its best feasible start), or None when no start was feasible."""
+    found = [r for r in records if r["feasible_found"]]
+    if not found:
+        return None
+    best = min(found, key=lambda r: r["best_value"])
+    values = sorted(r["best_value"] for r in found)
+    return {
+        "value": best["best_value"],
+        "unit": unit,
+        "design": best["best_design"],
+        "optimizer": "cmaes (IPOP restarts, augmented Lagrangian)",
+        "budget_per_start": target.budget,
+        "starts": starts,
+        "feasible_starts": len(found),
+        "all_starts_value": values,
+        "agreement": {
+            "median": values[len(values) // 2],
+            "worst": values[-1],
+            "spread_over_best": (values[-1] - values[0]) / values[0],
+        },
+        "wall_time_s": sum(r["wall_time_s"] for r in records),
+        "mount_env_version": _version(),
+        "command": target.command(starts),
+    }
+
+
+def _env_entry(target: Target, starts: int, records: list[dict]) -> dict:
+    best = min(records, key=lambda r: r["best_value"])
+    return {
+        "D_um": best["best_value"],
+        "design": best["best_design"],
+        "optimizer": "cmaes (IPOP restarts)",
+        "budget_per_start": target.budget,
+        "starts": starts,
+        "all_starts_D_um": sorted(r["best_value"] for r in records),
+        "mount_env_version": _version(),
+        "command": target.command(starts),
+    }
+
+
+def _checked_out(path: Path) -> dict[str, Any]:
+    """The existing entries of ``--out`` (a JSON file), or the ValueError naming the flag."""
+    if Path(path).is_dir():
+        raise ValueError(f"--out {path}: is a folder; give the JSON file to write")
+    try:
+        return read_best_known(Path(path))
+    except ValueError as error:
+        raise ValueError(f"--out: {error}") from None
+
+
+def _check_report_path(path: Path) -> None:
+    for folder in (path.parent, *path.parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise ValueError(f"--report: {folder} is a file, so {path} cannot be written")
+            break
+    if path.is_dir():
+        raise ValueError(f"--report: {path} is a folder, so the report cannot be written there")
+
+
+def run(settings: BestKnownSettings) -> list[str]:
+    """Run the missing starts of every target, updating its entry as soon as it is done.
+
+    The JSON file and the report path are checked first; the run store (and with it the JSON
+    file, which is re-read before each update so that other entries are kept) stays locked for
+    the whole search. Returns one line per target.
+    """
+    from mount_env import problems
+
+    out = Path(settings.out)
+    _checked_out(out)
+    if settings.report:
+        _check_report_path(settings.report_path)
+    version = _version()
+    execution = execution_of(settings)
+    lines = []
+    with open_output(out.parent, "--out", store_name=STORE_NAME) as store:
+        if execution.pop("fresh") and store.path.exists():
+            store.path.unlink()  # once, not per target
+        for target in settings.targets:
+            specs = [target.spec(seed, version) for seed in range(settings.starts)]
+            report = execute_in(store, specs, description=f"best known {target.name}", **execution)
+            records = list(report.records)
+            entries = _checked_out(out)  # re-read: keep every other entry
+            if target.env_id:
+                entry = _env_entry(target, settings.starts, records)
+                best = min(records, key=lambda r: r["best_value"])
+                lines.append(
+                    f"best known D on {target.env_id}: {entry['D_um']:.4f} µm (seed {best['seed']})"
+                )
+            else:
+                unit = problems.get(target.name).unit
+                entry = _problem_entry(target, unit, settings.starts, records)
+                if entry is None:
+                    lines.append(f"{target.name}: no start found a feasible design")
+                    continue
+                best = min(
+                    (r for r in records if r["feasible_found"]), key=lambda r: r["best_value"]
+                )
+                lines.append(
+                    f"best known on {target.name}: {entry['value']:.6g} {unit} "
+                    f"(seed {best['seed']}; {entry['feasible_starts']}/{len(records)} starts "
+                    f"feasible, worst {entry['agreement']['worst']:.6g})"
+                )
+            entries[target.name] = entry
+            atomic_write_text(out, json.dumps(entries, indent=2) + "\n")
+        if settings.report:
+            rows = best_known_report(path=out)
+            write_report(rows, settings.report_path)
+            lines.append(f"wrote {settings.report_path} ({len(rows)} problem(s))")
+    return lines
+
+
+# --- command line -------------------------------------------------------------------------------
+
+
+def _targets(env: str | None, names: list[str], budget: int | None) -> tuple[Target, ...]:
+    """The checked targets of ``--env``/``--problem`` (default: :func:`default_problems`)."""
+    from mount_env import problems
+
+    env_ids, chosen = [], []
+    if env is not None:
+        env_ids.append(_single_step_env(env))
+    for name in names if names or env is not None else default_problems():
+        try:
+            problem = problems.get(name)
+        except (problems.PluginError, ValueError) as error:
+            raise ValueError(f"--problem {name!r}: {error}") from None
+        if name in ENV_OF_PROBLEM and not problem.constraints:
+            env_ids.append(ENV_OF_PROBLEM[name])  # its best known is its environment's entry
+        else:
+            chosen.append(problem)
+    targets = [Target(e, ENV_BUDGET if budget is None else budget, e) for e in env_ids]
+    targets += [
+        Target(p.name, budget_for(p.name, p.dim) if budget is None else budget) for p in chosen
+    ]
+    return tuple(dict.fromkeys(targets))  # each once, in order
+
+
+def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
+    parser = argparse.ArgumentParser(
+        prog="experiments/best_known.py",
+        description="Long multi-start IPOP-CMA-ES searches for the best known value of every "
+        "problem (default), of --problem NAME or of --env ENV_ID; resumable.",
+    )
+    parser.add_argument(
+        "--env",
+        default=None,
+        help=f"a one-step design environment, e.g. {DEFAULT_ENV} (the problem 'paper'), "
+        f"{ENV_BUDGET} evaluations per start by default",
+    )
+    parser.add_argument(
+        "--problem",
+        action="append",
+        default=[],
+        help="a registered problem (repeatable); see `python -m mount_env problems` or "
+        "mount_env.problems.available(). Default without --env: every problem but 'paper'",
+    )
+    parser.add_argument(
+        "--budget",
+        type=int,
+        default=None,
+        help="evaluations per start for every target (default: each problem's own, from "
+        f"mount_env.benchmark.best_known.BUDGETS, else {EVALUATIONS_PER_DIM} x dim)",
+    )
+    parser.add_argument(
+        "--starts",
+        type=int,
+        default=DEFAULT_STARTS,
+        help=f"independent seeded starts (default {DEFAULT_STARTS})",
+    )
+    parser.add_argument(
+        "--out",
+        type=out_path,
+        default=BEST_KNOWN_PATH,
+        help=f"the JSON file of best-known entries (default {BEST_KNOWN_PATH}); the runs go to "
+        f"{STORE_NAME} beside it",
+    )
+    parser.add_argument(
+        "--report",
+        action="store_true",
+        help=f"after the search, write problems/{REPORT_NAME} beside --out: per problem its "
+        "value, feasibility, rigid-body modes and variables at bounds",
+    )
+    add_execution_arguments(parser)
+    args = parser.parse_args(argv)
+    execution = execution_settings(args)
+    budget = None if args.budget is None else positive_flag("--budget", args.budget)
+    starts = positive_flag("--starts", args.starts)
+    return BestKnownSettings(
+        targets=_targets(args.env, list(args.problem), budget),
+        starts=starts,
+        out=args.out,
+        report=args.report,
+        **execution,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        lines = run(parse_args(argv))
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print("\n".join(lines))
+    return 0

@@ -1,0 +1,792 @@
+"""Sequential refinement (issue 14): a policy that improves a random start design in K steps,
+against CMA-ES and a local search started from the same designs.
+
+PPO trains on ``EngineMountRefine-v0`` (K = ``steps`` moves of at most ``max_step`` per
+normalised variable, rewarded at every step) on a suite problem. Each held-out start (the design
+``reset(seed=s)`` draws, for seeds disjoint from the training seeds) then gets
+
+- the policy's refinement: K deterministic steps, K evaluations; its result is the design it
+  ends on (the best design it visited is reported beside it);
+- CMA-ES started at the start design (the plugin's mean at the centre of a box shifted onto the
+  start: the search point z maps to ``clip(start + z, -1, 1)``, so z = 0 is the start; step size
+  ``cmaes_sigma0``), one run per baseline seed;
+- a local search: scipy's Powell method from the start design (bounds [-1, 1], on the penalised
+  value), deterministic, so one run.
+
+Every baseline runs at the largest budget (``budget_multiples`` × K) and is read at each smaller
+one (anytime curves). Every method knows the start's evaluation for free (the policy observes its
+peaks): it competes at every budget, and the budgets count the evaluations after it.
+
+The order of designs, the median run, the break-even budget and the amortisation (training
+evaluations / (break-even − K)) are those of :mod:`.amortized`. Runs are resumable the same way:
+``out/runs.jsonl`` and ``out/policies/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..problems import Problem
+from .amortized import (
+    ALGORITHM_DEFAULTS,
+    REWARDS,
+    SETTINGS_VERSION,
+    Recorder,
+    TrainedPolicy,
+    _check_options,
+    _finite_json,
+    _int_tuple,
+    _is_int,
+    _jsonable,
+    _names,
+    _num,
+    _plot,
+    _progress,
+    _version,
+    amortisation,
+    baseline_record_key,
+    best_at_budgets,
+    break_even,
+    check_seed_disjointness,
+    evaluate_design,
+    median_run,
+    open_store,
+    parse_ints,
+    parse_mapping,
+    predict,
+    quantile,
+    rank_key,
+    settings_from_flags,
+    train_or_load,
+    value_cell,
+)
+from .jobs import feasible_trace
+from .report import simple_markdown_table
+from .store import RunStore, atomic_write_text
+
+__all__ = [
+    "RefinementSettings",
+    "Start",
+    "main",
+    "parse_args",
+    "rollout",
+    "run",
+    "run_local_search",
+    "start_of",
+]
+
+ENV_ID = "mount_env/EngineMountRefine-v0"
+TEST_SEED_BASE = 20_000_000
+DEFAULT_TEST_SEEDS = tuple(TEST_SEED_BASE + i for i in range(20))
+BASELINES = ("cmaes", "powell")
+DETERMINISTIC = ("powell",)
+"""Baselines without randomness: one run (seed 0) stands for all seeds."""
+
+
+def _default_train_steps() -> dict[str, int]:
+    return {"ppo": 800_000}
+
+
+def _default_options() -> dict[str, dict[str, Any]]:
+    return {"ppo": {}}
+
+
+@dataclass(frozen=True)
+class RefinementSettings:
+    """Everything the refinement experiment depends on (validated; ValueError names the field).
+
+    The defaults take about 12 minutes of one core (PPO 800 000 steps ≈ 0.76 ms each, 60 CMA-ES
+    runs of 300 evaluations ≈ 0.6 s each, 20 Powell runs ≈ 2.3 s each), measured as process CPU
+    time on small runs of each part.
+    """
+
+    problem: str = "i4-car"
+    steps: int = 10
+    """K: the policy's moves per episode, and the baselines' smallest budget."""
+    max_step: float = 0.2
+    """The largest move per normalised variable and step (the box is 2 wide)."""
+    algorithms: tuple[str, ...] = ("ppo",)
+    train_steps: Mapping[str, int] = field(default_factory=_default_train_steps)
+    algorithm_options: Mapping[str, Mapping[str, Any]] = field(default_factory=_default_options)
+    n_envs: int = 16
+    train_seed: int = 0
+    test_seeds: tuple[int, ...] = DEFAULT_TEST_SEEDS
+    budget_multiples: tuple[int, ...] = (1, 2, 5, 10, 30)
+    baselines: tuple[str, ...] = BASELINES
+    baseline_seeds: tuple[int, ...] = (0, 1, 2)
+    cmaes_sigma0: float = 0.1
+    reward: str = "log"
+    out: Path = Path("results/refinement")
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        from .. import problems as registry
+
+        _names(self.problem, "problem", registry.names())
+        if not _is_int(self.steps) or self.steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {self.steps!r}")
+        ok = isinstance(self.max_step, int | float) and not isinstance(self.max_step, bool)
+        if not ok or not (math.isfinite(self.max_step) and 0.0 < self.max_step <= 2.0):
+            raise ValueError(f"max_step must be a number in (0, 2], got {self.max_step!r}")
+        names = tuple(ALGORITHM_DEFAULTS)
+        object.__setattr__(self, "algorithms", _names(self.algorithms, "algorithms", names))
+        steps = dict(self.train_steps) if isinstance(self.train_steps, Mapping) else None
+        if steps is None:
+            raise ValueError(f"train_steps must map algorithm to steps, got {self.train_steps!r}")
+        for name in self.algorithms:
+            if name not in steps or not _is_int(steps[name]) or steps[name] < 1:
+                raise ValueError(
+                    f"train_steps[{name!r}] must be an integer >= 1, got {steps.get(name)!r}"
+                )
+        object.__setattr__(self, "train_steps", {k: int(steps[k]) for k in self.algorithms})
+        options = self.algorithm_options
+        if not isinstance(options, Mapping):
+            raise ValueError(f"algorithm_options must be a mapping, got {options!r}")
+        for key in options:
+            if key not in ALGORITHM_DEFAULTS:
+                raise ValueError(
+                    f"algorithm_options: unknown algorithm {key!r}; allowed: {', '.join(names)}"
+                )
+        resolved = {
+            name: _check_options(name, options.get(name, {}), "algorithm_options")
+            for name in self.algorithms
+        }
+        object.__setattr__(self, "algorithm_options", resolved)
+        if not _is_int(self.n_envs) or self.n_envs < 1:
+            raise ValueError(f"n_envs must be an integer >= 1, got {self.n_envs!r}")
+        if not _is_int(self.train_seed) or self.train_seed < 0:
+            raise ValueError(f"train_seed must be an integer >= 0, got {self.train_seed!r}")
+        object.__setattr__(self, "test_seeds", _int_tuple(self.test_seeds, "test_seeds", low=0))
+        check_seed_disjointness(self.test_seeds, int(self.train_seed), int(self.n_envs))
+        multiples = _int_tuple(self.budget_multiples, "budget_multiples", low=1)
+        if list(multiples) != sorted(multiples):
+            raise ValueError(f"budget_multiples must be increasing, got {multiples!r}")
+        object.__setattr__(self, "budget_multiples", multiples)
+        object.__setattr__(self, "baselines", _names(self.baselines, "baselines", BASELINES))
+        object.__setattr__(
+            self, "baseline_seeds", _int_tuple(self.baseline_seeds, "baseline_seeds", low=0)
+        )
+        sigma = self.cmaes_sigma0
+        ok = isinstance(sigma, int | float) and not isinstance(sigma, bool)
+        if not ok or not (math.isfinite(sigma) and 0.0 < sigma <= 2.0):
+            raise ValueError(f"cmaes_sigma0 must be a number in (0, 2], got {sigma!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, got {self.reward!r}")
+        if not str(self.out).strip():
+            raise ValueError("out must not be empty; give an output folder")
+        object.__setattr__(self, "out", Path(self.out))
+
+    @property
+    def budgets(self) -> tuple[int, ...]:
+        """The baselines' budgets: K × each multiple (K, 2K, 5K, 10K, 30K by default)."""
+        return tuple(self.steps * m for m in self.budget_multiples)
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return {"problem": self.problem, "max_steps": self.steps, "max_step": float(self.max_step)}
+
+    @property
+    def family(self) -> dict[str, Any]:
+        """What decides the held-out starts (part of every stored run's key)."""
+        return {"env_id": ENV_ID, "problem": self.problem}
+
+    def baseline_options(self, optimizer: str) -> dict[str, Any]:
+        if optimizer == "cmaes":
+            return {"x0": "zero", "sigma0": float(self.cmaes_sigma0)}
+        return {"method": "Powell", "xtol": 1e-4, "ftol": 1e-6}
+
+    def seeds_of(self, optimizer: str) -> tuple[int, ...]:
+        return (0,) if optimizer in DETERMINISTIC else self.baseline_seeds
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            **self.family,
+            "steps": self.steps,
+            "max_step": float(self.max_step),
+            "algorithms": list(self.algorithms),
+            "train_steps": dict(self.train_steps),
+            "algorithm_options": _jsonable(self.algorithm_options),
+            "n_envs": self.n_envs,
+            "train_seed": self.train_seed,
+            "test_seeds": list(self.test_seeds),
+            "budgets": list(self.budgets),
+            "baselines": list(self.baselines),
+            "baseline_seeds": list(self.baseline_seeds),
+            "cmaes_sigma0": float(self.cmaes_sigma0),
+            "reward": self.reward,
+        }
+
+
+# --- starts and rollouts ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Start:
+    """One held-out start: its seed, the start entry (design and verdict) and the first
+    observation."""
+
+    seed: int
+    entry: dict[str, Any]
+    observation: np.ndarray
+
+
+def _make_env(settings: RefinementSettings) -> Any:
+    import gymnasium as gym
+
+    import mount_env  # noqa: F401  (registers the environments)
+
+    return gym.make(ENV_ID, **settings.env_kwargs)
+
+
+def start_of(settings: RefinementSettings, seed: int, env: Any = None) -> Start:
+    """The start design ``reset(seed=seed)`` of the Refine environment draws, and its verdict."""
+    own = env is None
+    env = _make_env(settings) if own else env
+    try:
+        obs, info = env.reset(seed=int(seed))
+        problem = env.unwrapped.problem
+        entry = evaluate_design(problem, np.asarray(info["design"], dtype=float))
+        return Start(int(seed), entry, np.asarray(obs, dtype=np.float32).copy())
+    finally:
+        if own:
+            env.close()
+
+
+def rollout(
+    settings: RefinementSettings, policy: TrainedPolicy, seed: int, env: Any
+) -> dict[str, Any]:
+    """K deterministic steps of the policy from the start of ``seed``: the final and the best
+    visited design (start included), each re-evaluated on the problem."""
+    problem = env.unwrapped.problem
+    obs, info = env.reset(seed=int(seed))
+    visited = [evaluate_design(problem, np.asarray(info["design"], dtype=float))]
+    for _ in range(settings.steps):
+        obs, _, _, _, info = env.step(predict(policy, obs).astype(np.float32))
+        visited.append(evaluate_design(problem, np.asarray(info["design"], dtype=float)))
+    return {"final": visited[-1], "best_visited": min(visited, key=rank_key)}
+
+
+# --- baselines ----------------------------------------------------------------------------------
+
+
+class _Spent(Exception):
+    """The local search's budget is spent."""
+
+
+def run_local_search(
+    problem: Problem, start: np.ndarray, budget: int, options: Mapping[str, Any]
+) -> Recorder:
+    """scipy's ``minimize`` (``options["method"]``, bounds [-1, 1]) on the penalised value from
+    the normalised ``start``, stopped after ``budget`` evaluations; the start itself is free."""
+    from scipy.optimize import minimize
+
+    recorder = Recorder(problem)
+    start = np.asarray(start, dtype=float)
+    start_value = float(problem.evaluate(problem.space.to_physical(start[None, :])).penalized[0])
+
+    def objective(x: np.ndarray) -> float:
+        x = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
+        if np.array_equal(x, start):
+            return start_value
+        if recorder.count >= budget:
+            raise _Spent
+        out = recorder.evaluate_normalized(x[None, :])
+        return float(getattr(out, "penalized", out)[0])
+
+    opts = {k: v for k, v in options.items() if k != "method"}
+    try:
+        minimize(
+            objective,
+            start,
+            method=options["method"],
+            bounds=[(-1.0, 1.0)] * problem.dim,
+            options={"maxfev": 10 * budget + 10, **opts},
+        )
+    except _Spent:
+        pass
+    return recorder
+
+
+def run_baseline(
+    settings: RefinementSettings, problem: Problem, start: Start, optimizer: str, seed: int
+) -> dict[str, Any]:
+    """One baseline run from the start at the largest budget, read at every budget."""
+    import optimizers
+
+    budget = settings.budgets[-1]
+    options = settings.baseline_options(optimizer)
+    x0 = np.clip(problem.space.to_normalized(np.asarray(start.entry["design"])[None, :])[0], -1, 1)
+    began = time.perf_counter()
+    if optimizer == "cmaes":
+        recorder = Recorder(problem, offset=x0)
+        optimizers.minimize("cmaes", recorder, problem.dim, budget, seed=seed, **options)
+    else:
+        recorder = run_local_search(problem, x0, budget, options)
+    wall = time.perf_counter() - began
+    points, values, penalized, feasible = recorder.arrays()
+    return {
+        "evaluations": int(values.size),
+        "wall_time_s": float(wall),
+        "at_budgets": best_at_budgets(
+            problem, points, values, penalized, feasible, settings.budgets, prior=start.entry
+        ),
+        "trace": feasible_trace(values, feasible),
+    }
+
+
+def _fields(settings: RefinementSettings, start: Start, optimizer: str, seed: int) -> dict:
+    fields = _jsonable(
+        {
+            "version": SETTINGS_VERSION,
+            "family": settings.family,
+            "instance": {"start_seed": start.seed},
+            "optimizer": optimizer,
+            "options": settings.baseline_options(optimizer),
+            "seed": int(seed),
+            "budgets": list(settings.budgets),
+        }
+    )
+    return {"key": baseline_record_key(fields), **fields}
+
+
+def run_baselines(
+    settings: RefinementSettings, problem: Problem, starts: Sequence[Start], store: RunStore
+) -> dict[str, dict[str, Any]]:
+    """Every (start, baseline, seed) run, read from the store when finished."""
+    done = store.load()
+    todo = [
+        (start, optimizer, seed)
+        for start in starts
+        for optimizer in settings.baselines
+        for seed in settings.seeds_of(optimizer)
+    ]
+    records, ran = {}, 0
+    for n, (start, optimizer, seed) in enumerate(todo, start=1):
+        fields = _fields(settings, start, optimizer, seed)
+        if fields["key"] in done:
+            records[fields["key"]] = done[fields["key"]]
+            continue
+        _progress(settings, f"[{n}/{len(todo)}] {optimizer} seed {seed} from start {start.seed}")
+        record = {**fields, **run_baseline(settings, problem, start, optimizer, seed)}
+        store.append(record)
+        records[fields["key"]] = record
+        ran += 1
+    _progress(settings, f"{ran} baseline run(s) executed, {len(todo) - ran} from {store.path}")
+    return records
+
+
+# --- the experiment -----------------------------------------------------------------------------
+
+
+def _training_identity(settings: RefinementSettings, algorithm: str) -> dict[str, Any]:
+    from importlib.metadata import version
+
+    return {
+        "experiment": "refinement",
+        "version": SETTINGS_VERSION,
+        "mount_env": _version(),
+        "stable_baselines3": version("stable-baselines3"),
+        **settings.family,
+        "steps": settings.steps,
+        "max_step": float(settings.max_step),
+        "algorithm": algorithm,
+        "options": settings.algorithm_options[algorithm],
+        "train_steps": settings.train_steps[algorithm],
+        "n_envs": settings.n_envs,
+        "train_seed": settings.train_seed,
+        "reward": settings.reward,
+    }
+
+
+def train_policies(settings: RefinementSettings) -> dict[str, TrainedPolicy]:
+    from ..sb3 import make_vec_env
+
+    def make_venv() -> Any:
+        return make_vec_env(
+            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
+        )
+
+    out = {}
+    for algorithm in settings.algorithms:
+        _progress(settings, f"policy {algorithm}: {settings.train_steps[algorithm]} steps …")
+        out[algorithm] = train_or_load(
+            settings.out / "policies",
+            algorithm,
+            _training_identity(settings, algorithm),
+            make_venv,
+            settings.train_steps[algorithm],
+            settings.train_seed,
+            settings.algorithm_options[algorithm],
+            settings.reward,
+        )
+    return out
+
+
+def _cell(entry: Mapping[str, Any], designs: list[dict[str, Any]], start: int) -> dict[str, Any]:
+    designs.append(
+        {
+            "start_seed": start,
+            "design": list(entry["design"]),
+            "feasible": bool(entry["feasible"]),
+            "value": float(entry["value"]),
+            "penalized": float(entry["penalized"]),
+        }
+    )
+    return {
+        "feasible": bool(entry["feasible"]),
+        "value": float(entry["value"]),
+        "penalized": float(entry["penalized"]),
+        "design_index": len(designs) - 1,
+    }
+
+
+def _stats(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    penalized = [c["penalized"] for c in cells]
+    median = median_run(cells)
+    return {
+        "median_penalized": quantile(penalized, 0.5),
+        "q25_penalized": quantile(penalized, 0.25),
+        "q75_penalized": quantile(penalized, 0.75),
+        "feasible_share": float(np.mean([c["feasible"] for c in cells])),
+        "median_run": dict(median),
+    }
+
+
+def analyse(
+    settings: RefinementSettings,
+    problem: Problem,
+    starts: Sequence[Start],
+    policies: Mapping[str, TrainedPolicy],
+    records: Mapping[str, Mapping[str, Any]],
+) -> dict[str, Any]:
+    """The results (everything ``results.json`` holds)."""
+    designs: list[dict[str, Any]] = []
+    rows = []
+    breakevens: dict[str, dict[str, list[float]]] = {
+        a: {b: [] for b in settings.baselines} for a in policies
+    }
+    env = _make_env(settings)
+    try:
+        outcomes = {
+            start.seed: {
+                name: rollout(settings, p, start.seed, env) for name, p in policies.items()
+            }
+            for start in starts
+        }
+    finally:
+        env.close()
+    for start in starts:
+        row: dict[str, Any] = {
+            "start_seed": start.seed,
+            "start": _cell(start.entry, designs, start.seed),
+            "policies": {},
+            "baselines": {},
+            "break_even": {},
+        }
+        for name, outcome in outcomes[start.seed].items():
+            row["policies"][name] = {
+                "final": _cell(outcome["final"], designs, start.seed),
+                "best_visited": _cell(outcome["best_visited"], designs, start.seed),
+            }
+        for optimizer in settings.baselines:
+            runs = [
+                records[_fields(settings, start, optimizer, seed)["key"]]
+                for seed in settings.seeds_of(optimizer)
+            ]
+            cells = []
+            for k, budget in enumerate(settings.budgets):
+                median = median_run([r["at_budgets"][k] for r in runs])
+                seed = next(r["seed"] for r in runs if r["at_budgets"][k] is median)
+                cells.append({"budget": budget, "seed": seed, **_cell(median, designs, start.seed)})
+            row["baselines"][optimizer] = cells
+            for name in policies:
+                b = break_even(outcomes[start.seed][name]["final"], cells)
+                row["break_even"].setdefault(name, {})[optimizer] = b
+                breakevens[name][optimizer].append(math.inf if b is None else float(b))
+        rows.append(row)
+    curves = {}
+    for optimizer in settings.baselines:
+        curve: dict[str, list[Any]] = {
+            "budget": list(settings.budgets),
+            "median_penalized": [],
+            "q25_penalized": [],
+            "q75_penalized": [],
+            "feasible_share": [],
+        }
+        for k in range(len(settings.budgets)):
+            s = _stats([row["baselines"][optimizer][k] for row in rows])
+            for key in ("median_penalized", "q25_penalized", "q75_penalized", "feasible_share"):
+                curve[key].append(s[key])
+        curves[optimizer] = curve
+    summary: dict[str, Any] = {}
+    largest = settings.budgets[-1]
+    for name, policy in policies.items():
+        final = _stats([row["policies"][name]["final"] for row in rows])
+        entry: dict[str, Any] = {
+            **final,
+            "best_visited": _stats([row["policies"][name]["best_visited"] for row in rows]),
+            "training_evaluations": policy.evaluations,
+            "training_wall_time_s": policy.wall_time_s,
+            "training_cpu_time_s": policy.cpu_time_s,
+            "break_even": {},
+        }
+        for optimizer in settings.baselines:
+            median_be = quantile(breakevens[name][optimizer], 0.5)
+            entry["break_even"][optimizer] = {
+                "median": median_be,
+                "never_share": float(np.mean(np.isinf(breakevens[name][optimizer]))),
+                "amortisation": amortisation(
+                    policy.evaluations,
+                    largest if math.isinf(median_be) else median_be,
+                    settings.steps,
+                ),
+                "amortisation_is_upper_bound": math.isinf(median_be),
+            }
+        summary[name] = entry
+    start_stats = _stats([row["start"] for row in rows])
+    return {
+        "experiment": "refinement",
+        "settings": settings.to_dict(),
+        "mount_env": _version(),
+        "problem": problem.name,
+        "unit": problem.unit,
+        "start": start_stats,
+        "summary": summary,
+        "curves": curves,
+        "starts": rows,
+        "designs": designs,
+    }
+
+
+def _median_text(stats: Mapping[str, Any]) -> str:
+    run = stats["median_run"]
+    head = f"{run['value']:.4g}" if run["feasible"] else f"× {run['penalized']:.4g}"
+    return f"{head} [#{run['design_index']}] (feasible {100 * stats['feasible_share']:.0f} %)"
+
+
+def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> str:
+    """``results.md``, ``results.json`` and ``value_vs_budget.png`` in ``settings.out``."""
+    out = settings.out
+    largest = settings.budgets[-1]
+    unit = results["unit"]
+    lines = [
+        f"# Sequential refinement on {results['problem']}",
+        "",
+        f"- `{ENV_ID}` with K = {settings.steps} steps of at most {settings.max_step:g} per "
+        f"normalised variable; {len(settings.test_seeds)} held-out starts (reset seeds "
+        f"{settings.test_seeds[0]}…{settings.test_seeds[-1]}), disjoint from the training seeds "
+        f"{settings.train_seed}…{settings.train_seed + settings.n_envs - 1}; "
+        f"mount-env {_version()}",
+        f"- baselines from the same start: CMA-ES (σ0 = {settings.cmaes_sigma0:g}, seeds "
+        f"{list(settings.baseline_seeds)}) and Powell (scipy, deterministic), one run each at "
+        f"{largest} evaluations read at {list(settings.budgets)} (anytime curves); the start's "
+        "evaluation is free for every method",
+        "- order of designs: feasible before infeasible, then by value; `× P`: infeasible with "
+        f"penalised value P ({unit}); a median is the median run in that order",
+        "- break-even: per start, the smallest budget at which the baseline's median run is at "
+        "least as good as the policy's final design; amortisation = training evaluations / "
+        f"(break-even − {settings.steps})",
+        "",
+        f"Start designs: median {_median_text(results['start'])}.",
+        "",
+        "## Policies",
+        "",
+    ]
+    headers = ["policy", "final design (median)", "best visited (median)"]
+    headers += [f"break-even vs {b} (never)" for b in settings.baselines]
+    headers += [f"amortises after (vs {b})" for b in settings.baselines]
+    headers += ["training evaluations", "training time"]
+    rows = []
+    for name, s in results["summary"].items():
+        row = [name, _median_text(s), _median_text(s["best_visited"])]
+        for b in settings.baselines:
+            be = s["break_even"][b]
+            text = f"> {largest}" if math.isinf(be["median"]) else f"{be['median']:g}"
+            row.append(f"{text} ({100 * be['never_share']:.0f} %)")
+        for b in settings.baselines:
+            be = s["break_even"][b]
+            a = be["amortisation"]
+            row.append(
+                "never"
+                if not math.isfinite(a)
+                else ("< " if be["amortisation_is_upper_bound"] else "") + f"{a:.0f} starts"
+            )
+        row += [
+            str(s["training_evaluations"]),
+            f"{s['training_wall_time_s']:.0f} s wall, {s['training_cpu_time_s']:.0f} s CPU",
+        ]
+        rows.append(row)
+    lines += [simple_markdown_table(headers, rows), "## Baselines (median over starts)", ""]
+    headers = ["budget"] + [f"{b} median penalised [IQR] (feasible)" for b in results["curves"]]
+    rows = []
+    for k, budget in enumerate(settings.budgets):
+        row = [str(budget)]
+        for curve in results["curves"].values():
+            row.append(
+                f"{_num(curve['median_penalized'][k], 4)} [{_num(curve['q25_penalized'][k], 4)}, "
+                f"{_num(curve['q75_penalized'][k], 4)}] ({100 * curve['feasible_share'][k]:.0f} %)"
+            )
+        rows.append(row)
+    lines += [simple_markdown_table(headers, rows), "![value vs budget](value_vs_budget.png)", ""]
+    lines += ["## Per start", "", "`[#i]` is `designs[i]` in `results.json`.", ""]
+    names = list(results["summary"])
+    headers = ["start seed", "start"] + [f"{n} final" for n in names]
+    headers += [f"{n} best visited" for n in names]
+    rows = []
+    for row in results["starts"]:
+        cells = [str(row["start_seed"]), value_cell(row["start"])]
+        cells += [value_cell(row["policies"][n]["final"]) for n in names]
+        cells += [value_cell(row["policies"][n]["best_visited"]) for n in names]
+        rows.append(cells)
+    lines.append(simple_markdown_table(headers, rows))
+    for optimizer in settings.baselines:
+        headers = ["start seed"] + [f"@{b}" for b in settings.budgets]
+        rows = [
+            [str(row["start_seed"])] + [value_cell(c) for c in row["baselines"][optimizer]]
+            for row in results["starts"]
+        ]
+        lines += [
+            f"### {optimizer} (median run over seeds)",
+            "",
+            simple_markdown_table(headers, rows),
+        ]
+    text = "\n".join(lines)
+    atomic_write_text(out / "results.md", text)
+    import json
+
+    atomic_write_text(out / "results.json", json.dumps(_finite_json(results), indent=1) + "\n")
+    lines_ = {f"{n} policy (final)": s["median_penalized"] for n, s in results["summary"].items()}
+    lines_["start designs"] = results["start"]["median_penalized"]
+    _plot(
+        out / "value_vs_budget.png",
+        results["curves"],
+        lines_,
+        key="penalized",
+        ylabel=f"penalised value ({unit}), median over starts, IQR",
+        title=f"refinement in K = {settings.steps} steps vs per-start optimisation",
+    )
+    return text
+
+
+def run(settings: RefinementSettings) -> dict[str, Any]:
+    """The whole experiment: train (or load) the policy, run (or read) the baselines, report."""
+    from .. import problems as registry
+
+    problem = registry.get(settings.problem)
+    store = open_store(settings.out)
+    settings.out.mkdir(parents=True, exist_ok=True)
+    with store.locked():
+        store.check_writable()
+        env = _make_env(settings)
+        try:
+            starts = [start_of(settings, seed, env) for seed in settings.test_seeds]
+        finally:
+            env.close()
+        policies = train_policies(settings)
+        records = run_baselines(settings, problem, starts, store)
+        results = analyse(settings, problem, starts, policies, records)
+        results["table"] = write_report(settings, results)
+    return results
+
+
+# --- command line -------------------------------------------------------------------------------
+
+
+def parse_args(argv: list[str] | None = None) -> RefinementSettings:
+    """The settings of ``experiments/refinement.py`` (ValueError naming the flag)."""
+    parser = argparse.ArgumentParser(
+        prog="experiments/refinement.py",
+        description="Train PPO to refine a random start design in K steps and compare it with "
+        "CMA-ES and Powell started from the same designs.",
+    )
+    default = RefinementSettings()
+    parser.add_argument("--problem", default=default.problem)
+    parser.add_argument("--steps", type=int, default=default.steps, help="K, steps per episode")
+    parser.add_argument("--max-step", type=float, default=default.max_step)
+    parser.add_argument("--algorithms", default=",".join(default.algorithms))
+    parser.add_argument(
+        "--train-steps",
+        default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
+        help="environment steps per algorithm, e.g. ppo=800000",
+    )
+    parser.add_argument("--n-envs", type=int, default=default.n_envs)
+    parser.add_argument("--train-seed", type=int, default=default.train_seed)
+    parser.add_argument(
+        "--test-starts",
+        type=int,
+        default=len(default.test_seeds),
+        help=f"held-out starts, reset seeds {TEST_SEED_BASE} + i",
+    )
+    parser.add_argument(
+        "--budget-multiples",
+        default=",".join(map(str, default.budget_multiples)),
+        help="baseline budgets as multiples of K",
+    )
+    parser.add_argument("--baselines", default=",".join(default.baselines))
+    parser.add_argument("--baseline-seeds", type=int, default=len(default.baseline_seeds))
+    parser.add_argument("--cmaes-sigma0", type=float, default=default.cmaes_sigma0)
+    parser.add_argument("--reward", choices=REWARDS, default=default.reward)
+    parser.add_argument("--out", type=Path, default=default.out)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.test_starts < 1:
+        raise ValueError(f"--test-starts must be an integer >= 1, got {args.test_starts}")
+    if args.baseline_seeds < 1:
+        raise ValueError(f"--baseline-seeds must be an integer >= 1, got {args.baseline_seeds}")
+    if args.train_seed < 0:
+        raise ValueError(f"--train-seed must be an integer >= 0, got {args.train_seed}")
+    flags = {
+        "problem": "--problem",
+        "steps": "--steps",
+        "max_step": "--max-step",
+        "algorithms": "--algorithms",
+        "train_steps": "--train-steps",
+        "n_envs": "--n-envs",
+        "train_seed": "--train-seed",
+        "test_seeds": "--test-starts (held-out seeds)",
+        "budget_multiples": "--budget-multiples",
+        "baselines": "--baselines",
+        "baseline_seeds": "--baseline-seeds",
+        "cmaes_sigma0": "--cmaes-sigma0",
+        "reward": "--reward",
+        "out": "--out",
+    }
+    return settings_from_flags(
+        RefinementSettings,
+        flags,
+        problem=args.problem,
+        steps=args.steps,
+        max_step=args.max_step,
+        algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
+        train_steps=parse_mapping(args.train_steps, "--train-steps"),
+        n_envs=args.n_envs,
+        train_seed=args.train_seed,
+        test_seeds=tuple(TEST_SEED_BASE + i for i in range(args.test_starts)),
+        budget_multiples=parse_ints(args.budget_multiples, "--budget-multiples"),
+        baselines=tuple(b.strip() for b in args.baselines.split(",") if b.strip()),
+        baseline_seeds=tuple(range(args.baseline_seeds)),
+        cmaes_sigma0=args.cmaes_sigma0,
+        reward=args.reward,
+        out=args.out,
+        progress=not args.no_progress,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        settings = parse_args(argv)
+        results = run(settings)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(results["table"])
+    return 0

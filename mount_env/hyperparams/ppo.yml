@@ -1,0 +1,85 @@
+# PPO hyperparameters for rl-zoo3 (https://github.com/DLR-RM/rl-baselines3-zoo), one entry per
+# environment id:
+#
+#   python -m rl_zoo3.train --algo ppo --env mount_env/EngineMount-v0 --gym-packages mount_env \
+#       --conf-file mount_env.hyperparams.ppo
+#
+# (or --conf-file <path of this file>). A small starting point (checked, not tuned) that trains in
+# minutes on one core; the keys besides n_envs, n_timesteps, normalize and env_kwargs (rl-zoo3's
+# own) are arguments of stable_baselines3.PPO.
+#
+# Shared choices:
+# - n_envs 16 with n_steps 64: rollouts of 1024 transitions, split by batch_size 256 into 4
+#   minibatches (n_steps * n_envs must be a multiple of batch_size), as in the amortised-design
+#   experiment (mount_env/benchmark/amortized.py).
+# - normalize: rewards are −D in µm (about −90 for a good paper design, −700 for a typical random
+#   one) and penalties of infeasible designs are larger still; VecNormalize scales them to order
+#   one so that the value loss does not swamp the policy loss. Observations are already in [−1, 1] by
+#   construction (log-ratio contexts, normalised designs and log peaks), so they are left as they
+#   are (and a constant context, the paper engine's zeros, has no variance to normalise).
+# - policy_kwargs: log_std_init −1 starts the Gaussian at σ ≈ 0.37 in the [−1, 1] action box,
+#   where SB3's default σ = 1 would put most actions on the box's faces; two 64-unit layers suffice
+#   for an 8- or 33-dimensional observation.
+# - n_timesteps 1e5: enough to beat random designs clearly; the project's experiments train longer
+#   (experiments/amortized.py, experiments/refinement.py). rl-zoo3 steps DummyVecEnv, one
+#   evaluation per sub-environment, at about 200 steps/s here: 1e5 steps take about 8 minutes.
+
+# One design per episode (a contextual bandit): gamma and gae_lambda play no role, since every
+# episode ends after one step. learning_rate 1e-3 (as the README's SB3 example): with seed 0, the
+# mean episode reward after 3e4 steps was −257 µm, against −442 µm with SB3's 3e-4. env_kwargs
+# names the problem (the paper's, also the default); any name of mount_env.problems.names() works,
+# here or on the command line: --env-kwargs problem:"'i4-car'".
+mount_env/EngineMount-v0:
+  env_kwargs:
+    problem: paper
+  n_envs: 16
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: !!float 1e-3
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
+
+# One design per episode for a randomly drawn engine; the observation is the engine's context, so
+# the policy must map engines to designs: same settings as EngineMount-v0.
+mount_env/EngineMountRandomized-v0:
+  n_envs: 16
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: !!float 1e-3
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
+
+# Bounded moves over max_steps = 20 steps, each rewarded by the new design: a real sequential task.
+# gamma 0.99 (horizon ≈ 100 steps) values the whole 20-step episode; gae_lambda 0.95 trades bias
+# for variance as usual; n_steps 64 holds three episodes per sub-environment and rollout;
+# learning_rate 3e-4 (SB3's default), as in the refinement experiment.
+mount_env/EngineMountRefine-v0:
+  n_envs: 16
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"

@@ -1,0 +1,82 @@
+# SAC hyperparameters for rl-zoo3 (https://github.com/DLR-RM/rl-baselines3-zoo), one entry per
+# environment id:
+#
+#   python -m rl_zoo3.train --algo sac --env mount_env/EngineMount-v0 --gym-packages mount_env \
+#       --conf-file mount_env.hyperparams.sac
+#
+# (or --conf-file <path of this file>). A small, untuned starting point; the keys besides n_envs,
+# n_timesteps, normalize and env_kwargs (rl-zoo3's own) are arguments of stable_baselines3.SAC.
+#
+# Shared choices:
+# - n_envs 4 with train_freq 1 and gradient_steps -1: one gradient step per transition collected
+#   (4 per vector step), as in the amortised-design experiment (mount_env/benchmark/amortized.py);
+#   fewer sub-environments than PPO because SAC learns from its replay buffer, not from rollouts.
+# - n_timesteps 3e4 and buffer_size 3e4: SAC reuses every transition, so it needs fewer than PPO's
+#   1e5; the buffer keeps the whole run.
+# - learning_starts 1000: a thousand random designs fill the buffer before the first update.
+# - normalize: rewards are −D in µm (about −90 good, −700 random, more with penalties);
+#   VecNormalize scales them to order one, so that the critic's targets and the entropy term
+#   (ent_coef auto) are on comparable scales. Observations are already in [−1, 1] and are left
+#   as they are.
+# - net_arch [64, 64] for actor and critics: the observation has 8 or 33 entries.
+
+# One design per episode (a contextual bandit): every transition is terminal, so the critic's
+# target is the reward itself and gamma plays no role. env_kwargs names the problem (the paper's,
+# also the default); any name of mount_env.problems.names() works, here or with
+# --env-kwargs problem:"'i4-car'".
+mount_env/EngineMount-v0:
+  env_kwargs:
+    problem: paper
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  buffer_size: 30000
+  learning_starts: 1000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: -1
+  learning_rate: !!float 3e-4
+  tau: 0.005
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# One design per episode for a randomly drawn engine: same settings as EngineMount-v0.
+mount_env/EngineMountRandomized-v0:
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  buffer_size: 30000
+  learning_starts: 1000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: -1
+  learning_rate: !!float 3e-4
+  tau: 0.005
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# Bounded moves over max_steps = 20 steps: gamma 0.99 (horizon ≈ 100 steps) values the whole
+# episode; the rest as above.
+mount_env/EngineMountRefine-v0:
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  buffer_size: 30000
+  learning_starts: 1000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: -1
+  gamma: 0.99
+  learning_rate: !!float 3e-4
+  tau: 0.005
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[64, 64])"

@@ -1,0 +1,233 @@
+"""mount_env.benchmark.best_known: which problems the default search covers and with what budget,
+entries that re-evaluate to their value, the report (variables at bounds), resuming, and store
+keys that find the finished runs of earlier searches."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mount_env import problems
+from mount_env.benchmark import best_known as bk
+from mount_env.benchmark.jobs import JobSpec
+from mount_env.problems import registry
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = "mount_env/EngineMount-v0"
+OPTIMIZER = bk.OPTIMIZER
+ENTRY_KEYS = {
+    "value",
+    "unit",
+    "design",
+    "optimizer",
+    "budget_per_start",
+    "starts",
+    "feasible_starts",
+    "all_starts_value",
+    "agreement",
+    "wall_time_s",
+    "mount_env_version",
+    "command",
+}
+"""The documented format of a problem's entry in results/best_known.json."""
+QUIET = ["--workers", "1", "--no-progress"]
+
+
+def _main(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = bk.main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture
+def scratch_registry(monkeypatch):
+    """A registry copy for the test: problems registered in it vanish afterwards."""
+    monkeypatch.setattr(registry, "_FACTORIES", dict(registry._FACTORIES))
+    monkeypatch.setattr(registry, "_BUILT", dict(registry._BUILT))
+
+
+def _loose(name: str) -> problems.Problem:
+    """A cheap third-party problem that almost every design satisfies (paper engine and space)."""
+    base = problems.get("paper-admissible")
+    return dataclasses.replace(
+        base,
+        name=name,
+        constraints=(problems.frequency_band(1e-3, 1e4), problems.static_deflection(10.0)),
+        best_known=None,
+    )
+
+
+# --- what the default search covers ------------------------------------------------------------
+
+
+def test_the_default_problems_are_every_problem_with_its_own_entry():
+    registered = problems.available().usable()
+    chosen = bk.default_problems()
+    for name, info in registered.items():
+        if info.constraints:
+            assert name in chosen, name
+    assert "paper" not in chosen  # its best known is the environment's entry
+    assert set(chosen) == set(registered) - {"paper"}
+    targets = bk.parse_args([]).targets
+    assert [t.name for t in targets] == chosen
+    for target in targets:
+        dim = problems.get(target.name).dim
+        expected = bk.BUDGETS[target.name] if target.name in bk.BUDGETS else 2000 * dim
+        assert target.budget == expected and not target.env_id
+
+
+def test_the_budget_table_holds_the_running_search_budgets():
+    assert bk.BUDGETS == {
+        "paper-admissible": 50_000,
+        "i3-car": 150_000,
+        "v6-60": 150_000,
+        "i4-car": 100_000,
+        "i4-car-robust": 50_000,
+    }
+    for name in bk.BUDGETS:
+        assert name in problems.names(), name
+
+
+def test_a_third_party_problem_gets_the_default_budget(scratch_registry):
+    mine = problems.register(_loose("mine"))
+    plain = problems.register(dataclasses.replace(problems.get("paper"), name="plain"))
+    chosen = bk.default_problems()
+    assert "mine" in chosen and "plain" in chosen  # unconstrained, but not the environment
+    budgets = {t.name: t.budget for t in bk.parse_args([]).targets}
+    assert budgets["mine"] == bk.EVALUATIONS_PER_DIM * mine.dim == 2000 * 22
+    assert budgets["plain"] == 2000 * plain.dim
+    assert budgets["i4-car"] == 100_000
+    overridden = bk.parse_args(["--budget", "77"]).targets
+    assert {t.budget for t in overridden} == {77} and len(overridden) == len(budgets)
+
+
+def test_problem_paper_is_its_environment_and_env_and_problems_combine():
+    assert bk.parse_args(["--problem", "paper"]).targets == (bk.Target(ENV, bk.ENV_BUDGET, ENV),)
+    targets = bk.parse_args(["--env", ENV, "--problem", "i4-car", "--problem", "paper"]).targets
+    assert targets == (bk.Target(ENV, 40_000, ENV), bk.Target("i4-car", 100_000))
+
+
+def test_the_store_keys_are_those_of_the_search_as_documented():
+    """Finished starts are found by key: a start is cmaes(sigma0=0.3) at the problem's budget."""
+    for name, budget in bk.BUDGETS.items():
+        target = bk.Target(name, budget)
+        for seed in (0, 7):
+            spec = JobSpec("cmaes", seed, budget, "", "0.1.0", {"sigma0": 0.3}, problem=name)
+            assert target.spec(seed, "0.1.0").key == spec.key
+            assert target.spec(seed, "0.1.0").key != target.spec(seed + 1, "0.1.0").key
+    env = bk.Target(ENV, 40_000, ENV).spec(3, "0.1.0")
+    assert env.key == JobSpec("cmaes", 3, 40_000, ENV, "0.1.0", {"sigma0": 0.3}).key
+
+
+# --- the search --------------------------------------------------------------------------------
+
+
+def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scratch_registry):
+    for name in ("loose-a", "loose-b"):
+        problems.register(_loose(name))
+    out = tmp_path / "best_known.json"
+    out.write_text(json.dumps({"elsewhere": {"D_um": 2.0}}))
+    flags = ["--problem", "loose-a", "--problem", "loose-b", "--budget", "120", "--starts", "2"]
+    code, stdout, stderr = _main([*flags, *QUIET, "--out", str(out)])
+    assert code == 0, stderr
+    entries = json.loads(out.read_text())
+    assert entries["elsewhere"] == {"D_um": 2.0}
+    store = tmp_path / "best_known_runs.jsonl"
+    records = [json.loads(line) for line in store.read_text().splitlines()]
+    assert len(records) == 4
+    for name in ("loose-a", "loose-b"):
+        entry = entries[name]
+        assert set(entry) == ENTRY_KEYS
+        problem = problems.get(name)
+        again = problem.evaluate(np.array(entry["design"]))
+        assert again.value[0] == pytest.approx(entry["value"], rel=1e-12)
+        assert again.feasible[0]
+        mine = [r for r in records if r["problem"] == name]
+        assert entry["value"] == min(r["best_value"] for r in mine if r["feasible_found"])
+        assert entry["budget_per_start"] == 120 and entry["starts"] == 2
+        assert entry["command"] == (
+            f"python experiments/best_known.py --problem {name} --budget 120 --starts 2"
+        )
+        assert f"best known on {name}: {entry['value']:.6g} µm" in stdout
+    # A rerun executes nothing; one more start runs only that start.
+    code, _, stderr = _main([*flags, *QUIET, "--out", str(out)])
+    assert code == 0 and stderr.count("0 run(s) executed, 2 skipped") == 2, stderr
+    assert len(store.read_text().splitlines()) == 4
+    more = [*flags[:-1], "3"]
+    code, _, stderr = _main([*more, *QUIET, "--out", str(out)])
+    assert code == 0 and stderr.count("1 run(s) executed, 2 skipped") == 2, stderr
+    assert len(store.read_text().splitlines()) == 6
+    assert json.loads(out.read_text())["loose-a"]["starts"] == 3
+    # --fresh starts over once, not once per problem: both problems' runs stay.
+    code, _, stderr = _main([*flags, *QUIET, "--fresh", "--out", str(out)])
+    assert code == 0, stderr
+    kept = [json.loads(line)["problem"] for line in store.read_text().splitlines()]
+    assert sorted(kept) == ["loose-a", "loose-a", "loose-b", "loose-b"]
+
+
+def test_the_report_flag_writes_a_row_per_problem_entry(tmp_path, scratch_registry):
+    problems.register(_loose("loose-r"))
+    out = tmp_path / "bk.json"
+    argv = ["--problem", "loose-r", "--budget", "60", "--starts", "1", "--report", *QUIET]
+    code, stdout, stderr = _main([*argv, "--out", str(out)])
+    assert code == 0, stderr
+    report = tmp_path / "problems" / "best_known_report.json"
+    [row] = json.loads(report.read_text())
+    entry = json.loads(out.read_text())["loose-r"]
+    assert row["problem"] == "loose-r" and row["value"] == pytest.approx(entry["value"])
+    assert row["feasible"] is True and row["starts"] == 1
+    assert set(row["constraints"]) == set(problems.get("loose-r").constraint_names)
+    assert str(report) in stdout
+    # A report path that cannot be written is refused before anything runs.
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "problems").write_text("a file")
+    code, _, stderr = _main([*argv, "--out", str(blocked / "bk.json")])
+    assert code == 2 and "--report" in stderr and "is a file" in stderr
+    assert sorted(p.name for p in blocked.iterdir()) == ["problems"]
+
+
+# --- the report --------------------------------------------------------------------------------
+
+
+def test_at_bounds_counts_by_hand():
+    problem = problems.get("i4-car")  # 3 mounts, 4 cylinders, stiffness variables
+    space = problem.space
+    a = np.zeros(space.dim)
+    leads = slice(6 * 3, 6 * 3 + 4)
+    a[0], a[1] = 1.0, -1.0  # a position on each bound: counted
+    a[7] = -0.9995  # 0.025 % of the range from the lower bound: counted
+    a[5] = 1.0 - 3e-3  # 0.15 % from the bound: not counted
+    a[leads] = 1.0  # lead angles are periodic: never counted
+    a[-1] = 1.0 - 1e-3  # a log-scale stiffness, 0.05 % from its upper bound: counted
+    design = space.to_physical(a)
+    assert bk.at_bounds(problem, design) == (4, 3 * (3 + 3 + 3))
+    assert bk.at_bounds(problem, design, share=2e-3) == (5, 27)  # now a[5] is close enough
+
+
+def test_the_report_reads_a_hand_built_entry(tmp_path):
+    problem = problems.get("i4-car")
+    a = np.zeros(problem.dim)
+    a[[0, 2, 9]] = [1.0, -1.0, 1.0]
+    x = problem.space.to_physical(a)
+    ev = problem.evaluate(x)
+    path = tmp_path / "bk.json"
+    entry = {"value": float(ev.value[0]), "design": x.tolist(), "starts": 3, "budget_per_start": 9}
+    path.write_text(json.dumps({"i4-car": entry, ENV: {"D_um": 90.0}}))
+    [row] = bk.best_known_report(path=path)
+    assert row["problem"] == "i4-car" and row["at_bounds"] == 3 and row["non_periodic"] == 27
+    assert row["value"] == pytest.approx(float(ev.value[0]), rel=1e-12)
+    assert row["feasible"] == bool(ev.feasible[0])
+    assert row["starts"] == 3 and row["budget_per_start"] == 9
+    assert list(row["constraints"].values()) == pytest.approx(ev.constraints[0].tolist())
+    assert bk.best_known_report(["i3-car"], path) == []  # no entry, no row
+    path.write_text(json.dumps({"i4-car": {**entry, "design": [0.1, 0.2]}}))
+    with pytest.raises(ValueError, match=r"entry 'i4-car' has a design of shape \(2,\)"):
+        bk.best_known_report(path=path)

@@ -1,0 +1,411 @@
+"""The RL research experiments (issue 14) end to end at a tiny budget, and their pieces.
+
+Every reported value must be the problem's value of the reported design; a rerun must skip the
+finished runs and load the trained policies; a torn store line must be redone, and give the same
+result (the runs are seeded).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import optimizers
+from mount_env import problems
+from mount_env.benchmark import amortized as A
+from mount_env.benchmark import refinement as R
+
+TINY_AMORTIZED: dict[str, Any] = {
+    "algorithms": ("ppo", "sac"),
+    "train_steps": {"ppo": 128, "sac": 48},
+    "algorithm_options": {
+        "ppo": {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "net_arch": (16,)},
+        "sac": {"learning_starts": 16, "batch_size": 16, "net_arch": (16,)},
+    },
+    "n_envs": 2,
+    "test_seeds": (10_000_000, 10_000_001),
+    "budgets": (1, 10),
+    "baseline_seeds": (0, 1),
+    "progress": False,
+}
+
+TINY_REFINEMENT: dict[str, Any] = {
+    "steps": 3,
+    "train_steps": {"ppo": 96},
+    "algorithm_options": {"ppo": {"n_steps": 16, "batch_size": 32, "n_epochs": 1}},
+    "n_envs": 2,
+    "test_seeds": (20_000_000, 20_000_001),
+    "budget_multiples": (1, 3),
+    "baseline_seeds": (0, 1),
+    "progress": False,
+}
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def _lines(path: Path) -> list[str]:
+    return path.read_text(encoding="utf-8").splitlines()
+
+
+def _check_design_entries(results: dict[str, Any], problem_of) -> None:
+    """Every entry of ``designs`` re-evaluates to its value, penalised value and feasibility."""
+    assert results["designs"]
+    for entry in results["designs"]:
+        ev = problem_of(entry).evaluate(np.asarray(entry["design"], dtype=float))
+        assert _close(float(ev.value[0]), entry["value"]), entry
+        assert _close(float(ev.penalized[0]), entry["penalized"]), entry
+        assert bool(ev.feasible[0]) == entry["feasible"]
+
+
+def _cells(node: Any) -> list[dict[str, Any]]:
+    """Every reported value (a dict with a design index) in a results subtree."""
+    if isinstance(node, dict):
+        found = [node] if "design_index" in node else []
+        return found + [c for v in node.values() for c in _cells(v)]
+    if isinstance(node, list):
+        return [c for v in node for c in _cells(v)]
+    return []
+
+
+def _check_cells(results: dict[str, Any], rows: str, instance: str) -> None:
+    """Each reported value is its design's, and that design belongs to the row's instance."""
+    designs = results["designs"]
+    for row in results[rows]:
+        cells = _cells(row)
+        assert cells
+        for cell in cells:
+            entry = designs[cell["design_index"]]
+            assert entry[instance] == row[instance]
+            assert entry["value"] == cell["value"]
+            assert entry["penalized"] == cell["penalized"]
+            assert entry["feasible"] == cell["feasible"]
+
+
+# --- amortised design ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("members", [("i4-car",), ("i4-car", "i3-car")])
+def test_held_out_problem_is_the_environment_reward(members: tuple[str, ...]) -> None:
+    settings = A.AmortizedSettings(problems=members, out=Path("unused"))
+    env = gym.make(A.ENV_ID, **settings.env_kwargs)
+    rng = np.random.default_rng(3)
+    for seed in (10_000_000, 10_000_001, 10_000_002, 10_000_005):
+        held = A.held_out(settings, seed)
+        assert held.problem.name.endswith(f"@{seed}")
+        assert held.problem.best_known is None
+        obs, _ = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs, held.observation)
+        action = rng.uniform(-1.2, 1.2, env.action_space.shape).astype(np.float32)
+        _, reward, *_, info = env.step(action)
+        problem = A.held_out_problem(settings, seed)
+        ev = problem.evaluate(held.design_of(action))
+        assert _close(reward, -float(ev.penalized[0]))
+        assert _close(info["value"], float(ev.value[0]))
+    if members == ("i4-car",):  # the engines really vary: one design, two values
+        design = held.problem.random_designs(1, 0)
+        a = A.held_out_problem(settings, 10_000_000).evaluate(design)
+        b = A.held_out_problem(settings, 10_000_001).evaluate(design)
+        assert a.value[0] != b.value[0]
+
+
+def _run_quiet(fn, settings) -> dict[str, Any]:
+    with contextlib.redirect_stderr(io.StringIO()):
+        return fn(settings)
+
+
+def test_amortized_end_to_end(tmp_path: Path) -> None:
+    settings = A.AmortizedSettings(out=tmp_path / "am", **TINY_AMORTIZED)
+    results = _run_quiet(A.run, settings)
+    out = settings.out
+    for name in ("results.md", "results.json", "value_vs_budget.png", "runs.jsonl"):
+        assert (out / name).is_file(), name
+    for algo in ("ppo", "sac"):
+        assert (out / "policies" / f"{algo}.zip").is_file()
+        meta = json.loads((out / "policies" / f"{algo}.json").read_text())
+        assert meta["evaluations"] >= TINY_AMORTIZED["train_steps"][algo]
+    saved = json.loads((out / "results.json").read_text())
+    assert len(saved["engines"]) == 2
+    problem_of = {s: A.held_out_problem(settings, s) for s in settings.test_seeds}
+    _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
+    _check_cells(saved, "engines", "engine_seed")
+    for row in saved["engines"]:
+        feasible = [c["value"] for c in _cells(row) if c["feasible"]]
+        assert row["best_known"] == (min(feasible) if feasible else None)
+        # one baseline cell per budget, the value at the larger budget no worse
+        for optimizer in settings.baselines:
+            cells = row["baselines"][optimizer]
+            assert [c["budget"] for c in cells] == list(settings.budgets)
+            keys = [A.rank_key(c) for c in cells]
+            assert keys == sorted(keys, reverse=True)
+    # the zero-shot design is the saved policy's deterministic action on the engine's observation
+    from stable_baselines3 import PPO
+
+    model = PPO.load(out / "policies" / "ppo.zip", device="cpu")
+    env = gym.make(A.ENV_ID, **settings.env_kwargs)
+    for row in saved["engines"]:
+        obs, _ = env.reset(seed=row["engine_seed"])
+        action, _ = model.predict(obs, deterministic=True)
+        _, reward, *_, info = env.step(action)
+        assert _close(info["value"], row["policies"]["ppo"]["value"])
+        assert _close(-reward, row["policies"]["ppo"]["penalized"])
+    assert len(_lines(out / "runs.jsonl")) == 2 * 2 * 2  # engines × baselines × seeds
+    assert results["summary"]["ppo"]["training_evaluations"] >= 128
+
+    # a rerun loads the policies and skips every stored run: same store, same results
+    store_before = (out / "runs.jsonl").read_bytes()
+    zip_mtime = (out / "policies" / "ppo.zip").stat().st_mtime_ns
+    json_before = (out / "results.json").read_text()
+    _run_quiet(A.run, settings)
+    assert (out / "runs.jsonl").read_bytes() == store_before
+    assert (out / "policies" / "ppo.zip").stat().st_mtime_ns == zip_mtime
+    assert (out / "results.json").read_text() == json_before
+
+    # a torn last line is set aside and its run redone, to the same record
+    lines = _lines(out / "runs.jsonl")
+    (out / "runs.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:40])
+    _run_quiet(A.run, settings)
+    assert len(_lines(out / "runs.jsonl")) == len(lines)
+    assert (out / "results.json").read_text() == json_before
+    redone = json.loads(_lines(out / "runs.jsonl")[-1])
+    assert redone["at_budgets"] == json.loads(lines[-1])["at_budgets"]
+
+
+def test_amortized_retrains_when_the_training_settings_change(tmp_path: Path) -> None:
+    folder = tmp_path / "policies"
+    settings = A.AmortizedSettings(out=tmp_path, **TINY_AMORTIZED)
+    from mount_env.sb3 import make_vec_env
+
+    def make() -> Any:
+        return make_vec_env(A.ENV_ID, 2, seed=0, **settings.env_kwargs)
+
+    options = settings.algorithm_options["ppo"]
+    first = A.train_or_load(folder, "ppo", {"a": 1}, make, 64, 0, options)
+    again = A.train_or_load(folder, "ppo", {"a": 1}, make, 64, 0, options)
+    other = A.train_or_load(folder, "ppo", {"a": 2}, make, 64, 0, options)
+    assert not first.loaded and again.loaded and not other.loaded
+    obs = np.zeros(8, dtype=np.float32)
+    np.testing.assert_array_equal(A.predict(first, obs), A.predict(again, obs))
+
+
+# --- sequential refinement -----------------------------------------------------------------------
+
+
+def test_refinement_end_to_end(tmp_path: Path) -> None:
+    settings = R.RefinementSettings(out=tmp_path / "ref", **TINY_REFINEMENT)
+    _run_quiet(R.run, settings)
+    out = settings.out
+    for name in ("results.md", "results.json", "value_vs_budget.png", "runs.jsonl"):
+        assert (out / name).is_file(), name
+    assert (out / "policies" / "ppo.zip").is_file()
+    saved = json.loads((out / "results.json").read_text())
+    problem = problems.get(settings.problem)
+    _check_design_entries(saved, lambda entry: problem)
+    _check_cells(saved, "starts", "start_seed")
+    assert saved["settings"]["budgets"] == [3, 9]
+    # cmaes: one run per seed; powell is deterministic: one run
+    assert len(_lines(out / "runs.jsonl")) == 2 * (2 + 1)
+    for line in _lines(out / "runs.jsonl"):
+        record = json.loads(line)
+        assert record["evaluations"] <= 9
+    env = gym.make(R.ENV_ID, **settings.env_kwargs)
+    from stable_baselines3 import PPO
+
+    model = PPO.load(out / "policies" / "ppo.zip", device="cpu")
+    for row in saved["starts"]:
+        obs, info = env.reset(seed=row["start_seed"])
+        assert saved["designs"][row["start"]["design_index"]]["design"] == info["design"].tolist()
+        for _ in range(settings.steps):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, _, truncated, info = env.step(action)
+        assert truncated
+        assert _close(info["value"], row["policies"]["ppo"]["final"]["value"])
+        # the baselines know the start for free: never worse than it
+        for cells in row["baselines"].values():
+            assert all(A.rank_key(c) <= A.rank_key(row["start"]) for c in cells)
+
+    store_before = (out / "runs.jsonl").read_bytes()
+    zip_mtime = (out / "policies" / "ppo.zip").stat().st_mtime_ns
+    json_before = (out / "results.json").read_text()
+    _run_quiet(R.run, settings)
+    assert (out / "runs.jsonl").read_bytes() == store_before
+    assert (out / "policies" / "ppo.zip").stat().st_mtime_ns == zip_mtime
+    assert (out / "results.json").read_text() == json_before
+
+
+def test_cmaes_starts_at_the_start_design() -> None:
+    problem = problems.get("i4-car")
+    x0 = np.random.default_rng(1).uniform(-0.9, 0.9, problem.dim)
+    recorder = A.Recorder(problem, offset=x0)
+    optimizers.minimize("cmaes", recorder, problem.dim, 24, seed=0, x0="zero", sigma0=0.01)
+    points, *_ = recorder.arrays()
+    assert len(points) == 24
+    assert np.abs(points - x0).max() < 0.1  # a step size of 0.01 around the start
+
+
+def test_local_search_spends_its_budget_and_gets_the_start_free() -> None:
+    problem = problems.get("i4-car")
+    x0 = np.random.default_rng(2).uniform(-1, 1, problem.dim)
+    recorder = R.run_local_search(problem, x0, 7, {"method": "Powell"})
+    points, *_ = recorder.arrays()
+    assert recorder.count == 7
+    assert not any(np.array_equal(p, x0) for p in points)
+
+
+# --- the order of designs, medians, quantiles ----------------------------------------------------
+
+
+def _entry(feasible: bool, value: float, penalized: float | None = None) -> dict[str, Any]:
+    return {
+        "feasible": feasible,
+        "value": value,
+        "penalized": value if penalized is None else penalized,
+    }
+
+
+def test_median_run_and_break_even_by_hand() -> None:
+    a, b, c = _entry(True, 5.0), _entry(False, 1.0, 9.0), _entry(True, 7.0)
+    assert A.median_run([a, b, c]) is c  # order: 5, 7, then the infeasible one
+    assert A.median_run([b, a]) is a  # even count: the lower middle one
+    assert A.median_run([b]) is b
+    policy = _entry(True, 6.0)
+    by_budget = [
+        {"budget": 1, **_entry(False, 3.0, 8.0)},
+        {"budget": 10, **_entry(True, 6.5)},
+        {"budget": 30, **_entry(True, 6.0)},
+    ]
+    assert A.break_even(policy, by_budget) == 30
+    assert A.break_even(_entry(False, 1.0, 9.0), by_budget) == 1
+    assert A.break_even(_entry(True, 1.0), by_budget) is None
+    assert A.amortisation(1000, 101.0, 1) == 10.0
+    assert A.amortisation(1000, 10.0, 10) == math.inf
+
+
+@given(st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=12), st.floats(0.0, 1.0))
+def test_quantile_matches_numpy_on_finite_values(values: list[float], q: float) -> None:
+    assert math.isclose(A.quantile(values, q), float(np.percentile(values, 100 * q)), abs_tol=1e-9)
+
+
+def test_quantile_with_infinities() -> None:
+    assert A.quantile([1.0, 2.0, math.inf], 0.5) == 2.0
+    assert A.quantile([1.0, 2.0, math.inf], 0.75) == math.inf
+    assert A.quantile([1.0, math.inf, math.inf, math.inf], 0.5) == math.inf
+    assert A.quantile([1.0, 3.0, math.inf, math.inf], 0.25) == 2.5  # 1 + (3 - 1) · 0.75
+
+
+@given(
+    st.lists(
+        st.tuples(st.booleans(), st.floats(1.0, 100.0), st.floats(0.0, 50.0)),
+        min_size=1,
+        max_size=15,
+    ),
+    st.lists(st.integers(1, 20), min_size=1, max_size=4, unique=True),
+    st.one_of(st.none(), st.tuples(st.booleans(), st.floats(1.0, 100.0))),
+)
+def test_best_at_budgets_is_the_best_prefix_entry(rows, budgets, prior) -> None:
+    problem = problems.get("paper")
+    budgets = sorted(budgets)
+    feasible = np.array([r[0] for r in rows])
+    values = np.array([r[1] for r in rows])
+    penalized = values + np.where(feasible, 0.0, np.array([r[2] for r in rows]) + 1e-3)
+    points = np.linspace(-1, 1, len(rows))[:, None] * np.ones(problem.dim)
+    prior_entry = None
+    if prior is not None:
+        prior_entry = {
+            **_entry(prior[0], prior[1], prior[1] + (0 if prior[0] else 5)),
+            "design": list(problem.space.to_physical(np.zeros((1, problem.dim)))[0]),
+        }
+    got = A.best_at_budgets(problem, points, values, penalized, feasible, budgets, prior_entry)
+    for entry, budget in zip(got, budgets, strict=True):
+        candidates = [
+            (
+                A.rank_key(
+                    {"feasible": bool(feasible[i]), "value": values[i], "penalized": penalized[i]}
+                ),
+                i + 1,
+            )
+            for i in range(min(budget, len(rows)))
+        ]
+        if prior_entry is not None:
+            candidates.append((A.rank_key(prior_entry), 0))
+        best_key = min(k for k, _ in candidates)
+        assert A.rank_key(entry) == best_key
+        assert entry["budget"] == budget
+        if entry["evaluation"]:
+            i = entry["evaluation"] - 1
+            assert entry["design"] == problem.space.to_physical(points[i][None])[0].tolist()
+
+
+# --- settings and flags --------------------------------------------------------------------------
+
+
+def test_held_out_seeds_must_be_disjoint_from_training() -> None:
+    with pytest.raises(ValueError, match=r"test_seeds .*overlap the training seeds"):
+        A.AmortizedSettings(train_seed=10_000_000 - 3, n_envs=4)
+    A.AmortizedSettings(train_seed=10_000_000 - 3, n_envs=3)  # 9_999_997 … 9_999_999: fine
+    with pytest.raises(ValueError, match=r"test_seeds .*overlap the training seeds"):
+        R.RefinementSettings(train_seed=20_000_019, n_envs=1)
+    with pytest.raises(ValueError, match="test_seeds must not repeat"):
+        A.AmortizedSettings(test_seeds=(10_000_000, 10_000_000))
+
+
+@pytest.mark.parametrize(
+    ("cls", "field", "value", "needle"),
+    [
+        (A.AmortizedSettings, "problems", ("nope",), "problems: unknown 'nope'"),
+        (A.AmortizedSettings, "algorithms", ("dqn",), "algorithms: unknown 'dqn'"),
+        (A.AmortizedSettings, "train_steps", {"ppo": 0, "sac": 1}, "train_steps['ppo']"),
+        (A.AmortizedSettings, "algorithm_options", {"ppo": {"lr": 1}}, "unknown option 'lr'"),
+        (A.AmortizedSettings, "n_envs", 0, "n_envs must be"),
+        (A.AmortizedSettings, "budgets", (10, 1), "budgets must be increasing"),
+        (A.AmortizedSettings, "budgets", (), "budgets must not be empty"),
+        (A.AmortizedSettings, "baselines", ("de",), "baselines: unknown 'de'"),
+        (A.AmortizedSettings, "baseline_seeds", (-1,), "baseline_seeds must hold"),
+        (A.AmortizedSettings, "reward", "exp", "reward must be one of"),
+        (R.RefinementSettings, "steps", 0, "steps must be"),
+        (R.RefinementSettings, "max_step", 2.5, "max_step must be"),
+        (R.RefinementSettings, "problem", "nope", "problem: unknown 'nope'"),
+        (R.RefinementSettings, "cmaes_sigma0", 0.0, "cmaes_sigma0 must be"),
+        (R.RefinementSettings, "budget_multiples", (5, 1), "budget_multiples must be increasing"),
+        (R.RefinementSettings, "baselines", ("random",), "baselines: unknown 'random'"),
+    ],
+)
+def test_bad_settings_name_the_field(cls, field: str, value: Any, needle: str) -> None:
+    with pytest.raises(ValueError) as error:
+        cls(**{field: value})
+    assert needle in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("main", "argv", "needle"),
+    [
+        (A.main, ["--test-engines", "0"], "--test-engines"),
+        (A.main, ["--budgets", "10,1"], "--budgets must be increasing"),
+        (A.main, ["--budgets", "1,x"], "--budgets"),
+        (A.main, ["--train-steps", "ppo"], "--train-steps"),
+        (A.main, ["--n-envs", "0"], "--n-envs must be"),
+        (A.main, ["--problems", "nope"], "--problems: unknown 'nope'"),
+        (R.main, ["--max-step", "3"], "--max-step must be"),
+        (R.main, ["--budget-multiples", "0"], "--budget-multiples"),
+        (R.main, ["--test-starts", "0"], "--test-starts"),
+    ],
+)
+def test_scripts_exit_2_naming_the_flag(main, argv: list[str], needle: str) -> None:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main([*argv, "--no-progress"])
+    assert code == 2
+    text = err.getvalue()
+    assert needle in text, text
+    assert text.count("\n") == 1 and "Traceback" not in text
