@@ -7,7 +7,6 @@ import itertools
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -143,29 +142,18 @@ SCRIPTS = {
 
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("name", list(SCRIPTS))
-def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(tmp_path, name):
+def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(
+    tmp_path, name, run_with_kills
+):
     script, flags, n_runs = SCRIPTS[name]
     out = tmp_path / name
     command = [sys.executable, str(script), *flags, "--no-progress", "--out", str(out)]
     rng = np.random.default_rng(12)
-    kills = 0
     # Up to eight kills at random moments (start-up, mid-run, while writing reports), then let
     # the last attempt finish.
-    for attempt in range(9):
-        process = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT
-        )
-        try:
-            process.wait(timeout=float(rng.uniform(1.0, 5.0)) if attempt < 8 else 300)
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGKILL)
-            process.wait()
-            kills += 1
-            continue
-        assert process.returncode == 0, process.stderr.read().decode()
-        break
-    else:
-        pytest.fail(f"{name} never finished")
+    kills = run_with_kills(
+        command, ROOT, rng, kills=8, moments=(1.0, 5.0), final_timeout=300, what=name
+    )
     assert kills >= 1
     store = out / "runs.jsonl"
     records = [json.loads(line) for line in store.read_text().splitlines()]  # none corrupt

@@ -13,6 +13,7 @@ import importlib.metadata
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 from unittest import mock
@@ -247,6 +248,33 @@ def test_no_nevergrad_worker_thread_outlives_a_run(paper):
     while set(threading.enumerate()) - before and time.monotonic() < deadline:
         time.sleep(0.01)
     assert not set(threading.enumerate()) - before
+
+
+def _cobyla_tol0_warnings() -> list[str]:
+    """SciPy's warnings for COBYLA called as nevergrad calls it (``tol=0``)."""
+    from scipy.optimize import minimize
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        x0 = np.ones(2)
+        minimize(lambda x: float(x @ x), x0, method="COBYLA", tol=0, options={"maxiter": 20})
+    return [str(w.message) for w in caught]
+
+
+def test_an_ngopt_run_emits_no_warning_and_leaves_scipys_cobyla_warning_alone(paper):
+    """SciPy warns "COBYLA: Invalid RHOEND" at every Cobyla run of nevergrad (its tol=0); the
+    plugin ignores exactly that warning during its runs, and only there."""
+    needs("ngopt")
+    rhoend = [m for m in _cobyla_tol0_warnings() if m.startswith("COBYLA: Invalid RHOEND")]
+    if not rhoend:
+        pytest.skip("this SciPy's COBYLA does not warn about tol=0")
+    filters = list(warnings.filters)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning in nevergrad's worker thread fails the run
+        result = optimizers.minimize("ngopt", paper, 22, 200, 0)
+    assert result.extra["ngopt_choice"] == "Cobyla" and result.evaluations == 200
+    assert warnings.filters == filters  # the caller's filters are back
+    assert rhoend == [m for m in _cobyla_tol0_warnings() if m.startswith("COBYLA: Invalid")]
 
 
 def test_the_meta_model_runs_under_numpy_2_4():

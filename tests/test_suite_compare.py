@@ -9,7 +9,6 @@ import dataclasses
 import io
 import json
 import math
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -292,7 +291,9 @@ def test_a_suite_is_bit_identical_serially_on_a_pool_and_on_a_dask_local_cluster
 
 
 @pytest.mark.timeout(300)
-def test_sigkill_during_a_suite_run_then_a_rerun_gives_each_job_exactly_once(tmp_path):
+def test_sigkill_during_a_suite_run_then_a_rerun_gives_each_job_exactly_once(
+    tmp_path, run_with_kills
+):
     out = tmp_path / "suite"
     command = [
         sys.executable, str(COMPARE), "--problems", ",".join(TWO), "--optimizers", "random,cmaes",
@@ -300,22 +301,10 @@ def test_sigkill_during_a_suite_run_then_a_rerun_gives_each_job_exactly_once(tmp
         "--out", str(out),
     ]  # fmt: skip
     rng = np.random.default_rng(3)
-    kills = 0
-    for attempt in range(4):  # three kills at random moments at most, then let it finish
-        process = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT
-        )
-        try:
-            process.wait(timeout=float(rng.uniform(1.5, 4.5)) if attempt < 3 else 240)
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGKILL)
-            process.wait()
-            kills += 1
-            continue
-        assert process.returncode == 0, process.stderr.read().decode()
-        break
-    else:
-        pytest.fail("the suite run never finished")
+    # three kills at random moments at most, then let it finish
+    kills = run_with_kills(
+        command, ROOT, rng, kills=3, moments=(1.5, 4.5), final_timeout=240, what="the suite run"
+    )
     assert kills >= 1
     store = out / "runs.jsonl"
     records = [json.loads(line) for line in store.read_text().splitlines()]

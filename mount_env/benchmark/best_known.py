@@ -44,6 +44,7 @@ from .jobs import (
     open_output,
     out_path,
     positive_flag,
+    script_main,
 )
 from .store import atomic_write_text
 
@@ -436,10 +437,4 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        lines = run(parse_args(argv))
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print("\n".join(lines))
-    return 0
+    return script_main(parse_args, run, lambda lines: "\n".join(lines) + "\n", argv)

@@ -626,16 +626,18 @@ PROBLEM_NOTES = {
     "paper": "the paper's problem without constraints; its optimum puts the four lead angles "
     "equal and most orientation angles on their bounds, so it rewards going to the box's faces "
     "(where the paper-literal ACA's upward drift happens to lead)",
-    "paper-admissible": "the same D with every natural frequency in 1–12 Hz and a sag of at "
-    "most 25 mm; one random design in 20 000 is feasible, so it rewards finding the feasible "
-    "region at all and then descending along its boundary",
+    "paper-admissible": "the same D with orientations ±45°, every natural frequency in 1–12 Hz "
+    "and a sag of at most 25 mm; 15 random designs in 20 000 are feasible, so it rewards finding "
+    "the feasible region at all and then descending along its boundary",
     "i4-car": "the worst mount force over five speeds with stiffness variables and five "
     "constraints no random design meets; rewards constraint handling on a smooth, interior "
     "optimum (no variable of the best known design on a bound)",
     "i3-car": "as i4-car on a three-cylinder engine with a first-order rocking couple; long "
-    "searches end between 32 and 80 N, so it rewards global search and restarts",
-    "v6-60": "the largest space (42 variables, four mounts); long searches end between 21 and "
-    "72 N, so it rewards scaling with the dimension and restarts",
+    "searches (150 000 evaluations) end between 25 and 80 N, so it rewards global search and "
+    "restarts",
+    "v6-60": "the largest space (42 variables, four mounts); long searches (150 000 "
+    "evaluations) end between 20 and 61 N, so it rewards scaling with the dimension and "
+    "restarts",
     "i4-car-robust": "i4-car's worst case over 40 scenarios (±15 % stiffness draws): a kinked "
     "maximum of many smooth functions, eight times costlier per evaluation",
 }

@@ -925,3 +925,20 @@ def execution_settings(args: argparse.Namespace) -> dict[str, Any]:
         "fresh": args.fresh,
         "progress": not args.no_progress,
     }
+
+
+def script_main(
+    parse_args: Callable[[list[str] | None], Any],
+    run: Callable[[Any], Any],
+    render: Callable[[Any], str],
+    argv: list[str] | None,
+) -> int:
+    """A script's ``main``: ``render(run(parse_args(argv)))`` on stdout (exit code 0), or a bad
+    flag's ``error: …`` line on stderr (exit code 2)."""
+    try:
+        result = run(parse_args(argv))
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(render(result), end="")
+    return 0

@@ -39,6 +39,7 @@ from .jobs import (
     open_output,
     out_path,
     positive_flag,
+    script_main,
 )
 from .report import plot_convergence, regroup, simple_markdown_table
 from .store import atomic_write_text
@@ -654,10 +655,4 @@ def parse_args(argv: list[str] | None = None) -> Settings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        result = run(parse_args(argv))
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print(result["headline"], end="")
-    return 0
+    return script_main(parse_args, run, lambda result: result["headline"], argv)

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,42 +35,50 @@ from typing import Any
 import numpy as np
 
 from ..problems import Problem
-from .amortized import (
-    ALGORITHM_DEFAULTS,
-    REWARDS,
-    SETTINGS_VERSION,
+from ._policy_experiments import (
     Recorder,
     TrainedPolicy,
-    _check_options,
-    _finite_json,
-    _int_tuple,
+    _budgets,
     _is_int,
-    _jsonable,
     _names,
     _num,
     _plot,
-    _progress,
     _version,
+    add_output_flags,
+    add_training_flags,
     amortisation,
-    baseline_record_key,
+    amortisation_text,
+    baseline_fields,
+    baseline_tables,
     best_at_budgets,
     break_even,
-    check_seed_disjointness,
+    check_baseline_fields,
+    check_output_fields,
+    check_training_fields,
+    csv_names,
     evaluate_design,
+    held_out_instances,
+    locked_store,
+    make_env,
     median_run,
-    open_store,
+    median_runs_by_budget,
     parse_ints,
     parse_mapping,
     predict,
     quantile,
     rank_key,
+    run_fields,
+    run_missing,
     settings_from_flags,
-    train_or_load,
+    training_identity,
+    training_time_text,
     value_cell,
+    write_results,
 )
-from .jobs import feasible_trace
+from ._policy_experiments import train_policies as shared_train_policies
+from .jobs import feasible_trace, script_main
 from .report import simple_markdown_table
-from .store import RunStore, atomic_write_text
+from .store import RunStore
 
 __all__ = [
     "RefinementSettings",
@@ -137,53 +144,15 @@ class RefinementSettings:
         ok = isinstance(self.max_step, int | float) and not isinstance(self.max_step, bool)
         if not ok or not (math.isfinite(self.max_step) and 0.0 < self.max_step <= 2.0):
             raise ValueError(f"max_step must be a number in (0, 2], got {self.max_step!r}")
-        names = tuple(ALGORITHM_DEFAULTS)
-        object.__setattr__(self, "algorithms", _names(self.algorithms, "algorithms", names))
-        steps = dict(self.train_steps) if isinstance(self.train_steps, Mapping) else None
-        if steps is None:
-            raise ValueError(f"train_steps must map algorithm to steps, got {self.train_steps!r}")
-        for name in self.algorithms:
-            if name not in steps or not _is_int(steps[name]) or steps[name] < 1:
-                raise ValueError(
-                    f"train_steps[{name!r}] must be an integer >= 1, got {steps.get(name)!r}"
-                )
-        object.__setattr__(self, "train_steps", {k: int(steps[k]) for k in self.algorithms})
-        options = self.algorithm_options
-        if not isinstance(options, Mapping):
-            raise ValueError(f"algorithm_options must be a mapping, got {options!r}")
-        for key in options:
-            if key not in ALGORITHM_DEFAULTS:
-                raise ValueError(
-                    f"algorithm_options: unknown algorithm {key!r}; allowed: {', '.join(names)}"
-                )
-        resolved = {
-            name: _check_options(name, options.get(name, {}), "algorithm_options")
-            for name in self.algorithms
-        }
-        object.__setattr__(self, "algorithm_options", resolved)
-        if not _is_int(self.n_envs) or self.n_envs < 1:
-            raise ValueError(f"n_envs must be an integer >= 1, got {self.n_envs!r}")
-        if not _is_int(self.train_seed) or self.train_seed < 0:
-            raise ValueError(f"train_seed must be an integer >= 0, got {self.train_seed!r}")
-        object.__setattr__(self, "test_seeds", _int_tuple(self.test_seeds, "test_seeds", low=0))
-        check_seed_disjointness(self.test_seeds, int(self.train_seed), int(self.n_envs))
-        multiples = _int_tuple(self.budget_multiples, "budget_multiples", low=1)
-        if list(multiples) != sorted(multiples):
-            raise ValueError(f"budget_multiples must be increasing, got {multiples!r}")
+        check_training_fields(self)
+        multiples = _budgets(self.budget_multiples, "budget_multiples")
         object.__setattr__(self, "budget_multiples", multiples)
-        object.__setattr__(self, "baselines", _names(self.baselines, "baselines", BASELINES))
-        object.__setattr__(
-            self, "baseline_seeds", _int_tuple(self.baseline_seeds, "baseline_seeds", low=0)
-        )
+        check_baseline_fields(self, BASELINES)
         sigma = self.cmaes_sigma0
         ok = isinstance(sigma, int | float) and not isinstance(sigma, bool)
         if not ok or not (math.isfinite(sigma) and 0.0 < sigma <= 2.0):
             raise ValueError(f"cmaes_sigma0 must be a number in (0, 2], got {sigma!r}")
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, got {self.reward!r}")
-        if not str(self.out).strip():
-            raise ValueError("out must not be empty; give an output folder")
-        object.__setattr__(self, "out", Path(self.out))
+        check_output_fields(self)
 
     @property
     def budgets(self) -> tuple[int, ...]:
@@ -212,15 +181,7 @@ class RefinementSettings:
             **self.family,
             "steps": self.steps,
             "max_step": float(self.max_step),
-            "algorithms": list(self.algorithms),
-            "train_steps": dict(self.train_steps),
-            "algorithm_options": _jsonable(self.algorithm_options),
-            "n_envs": self.n_envs,
-            "train_seed": self.train_seed,
-            "test_seeds": list(self.test_seeds),
-            "budgets": list(self.budgets),
-            "baselines": list(self.baselines),
-            "baseline_seeds": list(self.baseline_seeds),
+            **run_fields(self),
             "cmaes_sigma0": float(self.cmaes_sigma0),
             "reward": self.reward,
         }
@@ -240,11 +201,7 @@ class Start:
 
 
 def _make_env(settings: RefinementSettings) -> Any:
-    import gymnasium as gym
-
-    import mount_env  # noqa: F401  (registers the environments)
-
-    return gym.make(ENV_ID, **settings.env_kwargs)
+    return make_env(ENV_ID, settings.env_kwargs)
 
 
 def start_of(settings: RefinementSettings, seed: int, env: Any = None) -> Start:
@@ -344,18 +301,8 @@ def run_baseline(
 
 
 def _fields(settings: RefinementSettings, start: Start, optimizer: str, seed: int) -> dict:
-    fields = _jsonable(
-        {
-            "version": SETTINGS_VERSION,
-            "family": settings.family,
-            "instance": {"start_seed": start.seed},
-            "optimizer": optimizer,
-            "options": settings.baseline_options(optimizer),
-            "seed": int(seed),
-            "budgets": list(settings.budgets),
-        }
-    )
-    return {"key": baseline_record_key(fields), **fields}
+    options = settings.baseline_options(optimizer)
+    return baseline_fields(settings, {"start_seed": start.seed}, optimizer, options, seed)
 
 
 def run_baselines(
@@ -369,66 +316,32 @@ def run_baselines(
         for optimizer in settings.baselines
         for seed in settings.seeds_of(optimizer)
     ]
-    records, ran = {}, 0
-    for n, (start, optimizer, seed) in enumerate(todo, start=1):
-        fields = _fields(settings, start, optimizer, seed)
-        if fields["key"] in done:
-            records[fields["key"]] = done[fields["key"]]
-            continue
-        _progress(settings, f"[{n}/{len(todo)}] {optimizer} seed {seed} from start {start.seed}")
-        record = {**fields, **run_baseline(settings, problem, start, optimizer, seed)}
-        store.append(record)
-        records[fields["key"]] = record
-        ran += 1
-    _progress(settings, f"{ran} baseline run(s) executed, {len(todo) - ran} from {store.path}")
-    return records
+    return run_missing(
+        settings,
+        store,
+        done,
+        todo,
+        lambda start, optimizer, seed: _fields(settings, start, optimizer, seed),
+        lambda start, optimizer, seed: f"{optimizer} seed {seed} from start {start.seed}",
+        lambda start, optimizer, seed: run_baseline(settings, problem, start, optimizer, seed),
+    )
 
 
 # --- the experiment -----------------------------------------------------------------------------
 
 
 def _training_identity(settings: RefinementSettings, algorithm: str) -> dict[str, Any]:
-    from importlib.metadata import version
-
-    return {
-        "experiment": "refinement",
-        "version": SETTINGS_VERSION,
-        "mount_env": _version(),
-        "stable_baselines3": version("stable-baselines3"),
-        **settings.family,
-        "steps": settings.steps,
-        "max_step": float(settings.max_step),
-        "algorithm": algorithm,
-        "options": settings.algorithm_options[algorithm],
-        "train_steps": settings.train_steps[algorithm],
-        "n_envs": settings.n_envs,
-        "train_seed": settings.train_seed,
-        "reward": settings.reward,
-    }
+    extra = {"steps": settings.steps, "max_step": float(settings.max_step)}
+    return training_identity(settings, "refinement", algorithm, **extra)
 
 
 def train_policies(settings: RefinementSettings) -> dict[str, TrainedPolicy]:
-    from ..sb3 import make_vec_env
-
-    def make_venv() -> Any:
-        return make_vec_env(
-            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
-        )
-
-    out = {}
-    for algorithm in settings.algorithms:
-        _progress(settings, f"policy {algorithm}: {settings.train_steps[algorithm]} steps …")
-        out[algorithm] = train_or_load(
-            settings.out / "policies",
-            algorithm,
-            _training_identity(settings, algorithm),
-            make_venv,
-            settings.train_steps[algorithm],
-            settings.train_seed,
-            settings.algorithm_options[algorithm],
-            settings.reward,
-        )
-    return out
+    return shared_train_policies(
+        settings,
+        ENV_ID,
+        lambda algorithm: _training_identity(settings, algorithm),
+        say_outcome=False,
+    )
 
 
 def _cell(entry: Mapping[str, Any], designs: list[dict[str, Any]], start: int) -> dict[str, Any]:
@@ -502,11 +415,10 @@ def analyse(
                 records[_fields(settings, start, optimizer, seed)["key"]]
                 for seed in settings.seeds_of(optimizer)
             ]
-            cells = []
-            for k, budget in enumerate(settings.budgets):
-                median = median_run([r["at_budgets"][k] for r in runs])
-                seed = next(r["seed"] for r in runs if r["at_budgets"][k] is median)
-                cells.append({"budget": budget, "seed": seed, **_cell(median, designs, start.seed)})
+            cells = [
+                {"budget": budget, "seed": seed, **_cell(median, designs, start.seed)}
+                for budget, seed, median in median_runs_by_budget(runs, settings.budgets)
+            ]
             row["baselines"][optimizer] = cells
             for name in policies:
                 b = break_even(outcomes[start.seed][name]["final"], cells)
@@ -614,16 +526,9 @@ def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> st
             row.append(f"{text} ({100 * be['never_share']:.0f} %)")
         for b in settings.baselines:
             be = s["break_even"][b]
-            a = be["amortisation"]
-            row.append(
-                "never"
-                if not math.isfinite(a)
-                else ("< " if be["amortisation_is_upper_bound"] else "") + f"{a:.0f} starts"
-            )
-        row += [
-            str(s["training_evaluations"]),
-            f"{s['training_wall_time_s']:.0f} s wall, {s['training_cpu_time_s']:.0f} s CPU",
-        ]
+            upper = be["amortisation_is_upper_bound"]
+            row.append(amortisation_text(be["amortisation"], upper, "starts"))
+        row += [str(s["training_evaluations"]), training_time_text(s)]
         rows.append(row)
     lines += [simple_markdown_table(headers, rows), "## Baselines (median over starts)", ""]
     headers = ["budget"] + [f"{b} median penalised [IQR] (feasible)" for b in results["curves"]]
@@ -648,22 +553,9 @@ def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> st
         cells += [value_cell(row["policies"][n]["best_visited"]) for n in names]
         rows.append(cells)
     lines.append(simple_markdown_table(headers, rows))
-    for optimizer in settings.baselines:
-        headers = ["start seed"] + [f"@{b}" for b in settings.budgets]
-        rows = [
-            [str(row["start_seed"])] + [value_cell(c) for c in row["baselines"][optimizer]]
-            for row in results["starts"]
-        ]
-        lines += [
-            f"### {optimizer} (median run over seeds)",
-            "",
-            simple_markdown_table(headers, rows),
-        ]
+    lines += baseline_tables(settings, results["starts"], "start_seed", "start seed")
     text = "\n".join(lines)
-    atomic_write_text(out / "results.md", text)
-    import json
-
-    atomic_write_text(out / "results.json", json.dumps(_finite_json(results), indent=1) + "\n")
+    write_results(out, text, results)
     lines_ = {f"{n} policy (final)": s["median_penalized"] for n, s in results["summary"].items()}
     lines_["start designs"] = results["start"]["median_penalized"]
     _plot(
@@ -682,15 +574,8 @@ def run(settings: RefinementSettings) -> dict[str, Any]:
     from .. import problems as registry
 
     problem = registry.get(settings.problem)
-    store = open_store(settings.out)
-    settings.out.mkdir(parents=True, exist_ok=True)
-    with store.locked():
-        store.check_writable()
-        env = _make_env(settings)
-        try:
-            starts = [start_of(settings, seed, env) for seed in settings.test_seeds]
-        finally:
-            env.close()
+    with locked_store(settings.out) as store:
+        starts = held_out_instances(settings, ENV_ID, start_of)
         policies = train_policies(settings)
         records = run_baselines(settings, problem, starts, store)
         results = analyse(settings, problem, starts, policies, records)
@@ -712,14 +597,7 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
     parser.add_argument("--problem", default=default.problem)
     parser.add_argument("--steps", type=int, default=default.steps, help="K, steps per episode")
     parser.add_argument("--max-step", type=float, default=default.max_step)
-    parser.add_argument("--algorithms", default=",".join(default.algorithms))
-    parser.add_argument(
-        "--train-steps",
-        default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
-        help="environment steps per algorithm, e.g. ppo=800000",
-    )
-    parser.add_argument("--n-envs", type=int, default=default.n_envs)
-    parser.add_argument("--train-seed", type=int, default=default.train_seed)
+    add_training_flags(parser, default, "ppo=800000")
     parser.add_argument(
         "--test-starts",
         type=int,
@@ -734,9 +612,7 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
     parser.add_argument("--baselines", default=",".join(default.baselines))
     parser.add_argument("--baseline-seeds", type=int, default=len(default.baseline_seeds))
     parser.add_argument("--cmaes-sigma0", type=float, default=default.cmaes_sigma0)
-    parser.add_argument("--reward", choices=REWARDS, default=default.reward)
-    parser.add_argument("--out", type=Path, default=default.out)
-    parser.add_argument("--no-progress", action="store_true")
+    add_output_flags(parser, default)
     args = parser.parse_args(argv)
     if args.test_starts < 1:
         raise ValueError(f"--test-starts must be an integer >= 1, got {args.test_starts}")
@@ -766,13 +642,13 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
         problem=args.problem,
         steps=args.steps,
         max_step=args.max_step,
-        algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
+        algorithms=csv_names(args.algorithms),
         train_steps=parse_mapping(args.train_steps, "--train-steps"),
         n_envs=args.n_envs,
         train_seed=args.train_seed,
         test_seeds=tuple(TEST_SEED_BASE + i for i in range(args.test_starts)),
         budget_multiples=parse_ints(args.budget_multiples, "--budget-multiples"),
-        baselines=tuple(b.strip() for b in args.baselines.split(",") if b.strip()),
+        baselines=csv_names(args.baselines),
         baseline_seeds=tuple(range(args.baseline_seeds)),
         cmaes_sigma0=args.cmaes_sigma0,
         reward=args.reward,
@@ -782,11 +658,4 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        settings = parse_args(argv)
-        results = run(settings)
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print(results["table"])
-    return 0
+    return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)

@@ -383,6 +383,32 @@ def _check_curves(curves: Mapping[str, np.ndarray], x: np.ndarray, name: str) ->
             )
 
 
+def _step_plot(
+    curves: Mapping[str, np.ndarray],
+    x: np.ndarray,
+    path: str | Path,
+    *,
+    log_x: bool,
+    xlabel: str,
+    ylabel: str,
+    title: str,
+) -> None:
+    """Step curves of fractions (0 to 1) against ``x`` as a PNG: what both suite plots draw."""
+    figure, axes = _figure()
+    for label, curve in curves.items():
+        axes.step(x, curve, where="post", label=label)
+    if log_x:
+        axes.set_xscale("log")
+    axes.set_ylim(0.0, 1.0)
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(ylabel)
+    axes.set_title(title)
+    axes.grid(True, which="both" if log_x else "major", alpha=0.3)
+    axes.legend(fontsize=8, loc="upper left")
+    figure.tight_layout()
+    _save(figure, Path(path))
+
+
 def plot_runtime_ecdf(
     curves: Mapping[str, np.ndarray],
     budgets: np.ndarray,
@@ -395,18 +421,15 @@ def plot_runtime_ecdf(
     _check_curves(curves, x, "budgets")
     if (x <= 0).any():
         raise ValueError("budgets must be > 0 on a log axis")
-    figure, axes = _figure()
-    for label, curve in curves.items():
-        axes.step(x, curve, where="post", label=label)
-    axes.set_xscale("log")
-    axes.set_ylim(0.0, 1.0)
-    axes.set_xlabel(xlabel)
-    axes.set_ylabel("fraction of (run, problem, target) triples reached")
-    axes.set_title(title or "Runtime ECDF over the suite")
-    axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=8, loc="upper left")
-    figure.tight_layout()
-    _save(figure, Path(path))
+    _step_plot(
+        curves,
+        x,
+        path,
+        log_x=True,
+        xlabel=xlabel,
+        ylabel="fraction of (run, problem, target) triples reached",
+        title=title or "Runtime ECDF over the suite",
+    )
 
 
 def plot_data_profile(
@@ -419,14 +442,12 @@ def plot_data_profile(
     """The data profile of :func:`data_profile` as a PNG, budget in simplex gradients."""
     x = np.asarray(alphas, dtype=float)
     _check_curves(curves, x, "alphas")
-    figure, axes = _figure()
-    for label, curve in curves.items():
-        axes.step(x, curve, where="post", label=label)
-    axes.set_ylim(0.0, 1.0)
-    axes.set_xlabel("budget in simplex gradients α (evaluations / (dim + 1))")
-    axes.set_ylabel("fraction of (problem, run) pairs solved")
-    axes.set_title(title or f"Data profile, τ = {tau:g}")
-    axes.grid(True, alpha=0.3)
-    axes.legend(fontsize=8, loc="upper left")
-    figure.tight_layout()
-    _save(figure, Path(path))
+    _step_plot(
+        curves,
+        x,
+        path,
+        log_x=False,
+        xlabel="budget in simplex gradients α (evaluations / (dim + 1))",
+        ylabel="fraction of (problem, run) pairs solved",
+        title=title or f"Data profile, τ = {tau:g}",
+    )

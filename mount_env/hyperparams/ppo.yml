@@ -14,9 +14,9 @@
 #   experiment (mount_env/benchmark/amortized.py).
 # - normalize: rewards are −D in µm (about −90 for a good paper design, −700 for a typical random
 #   one) and penalties of infeasible designs are larger still; VecNormalize scales them to order
-#   one so that the value loss does not swamp the policy loss. Observations are already in [−1, 1] by
-#   construction (log-ratio contexts, normalised designs and log peaks), so they are left as they
-#   are (and a constant context, the paper engine's zeros, has no variance to normalise).
+#   one so that the value loss does not swamp the policy loss. Observations are already in
+#   [−1, 1] by construction (log-ratio contexts, normalised designs and log peaks), so they are
+#   left as they are (and a constant context, the paper engine's zeros, has no variance).
 # - policy_kwargs: log_std_init −1 starts the Gaussian at σ ≈ 0.37 in the [−1, 1] action box,
 #   where SB3's default σ = 1 would put most actions on the box's faces; two 64-unit layers suffice
 #   for an 8- or 33-dimensional observation.

@@ -79,7 +79,8 @@ rewards (a mode under 1 Hz, a sag over 25 mm on these soft mounts) at little cos
 PAPER_ADMISSIBLE_ANGLE_LIMIT_DEG = 45.0
 """Orientation bounds of ``paper-admissible``. On the paper's ±10° the constrained optimum puts
 every orientation angle on a bound (15 of its 18 non-periodic variables at bounds); at ±45°, as in
-the car problems, it keeps 4 of 18 there (the three y positions on the paper box's y = 0 face)."""
+the car problems, the best known keeps 5 of 18 there (the three y positions on the paper box's
+y = 0 face among them)."""
 
 PAPER_ADMISSIBLE_SPACE = DesignSpace.paper(angle_limit_deg=PAPER_ADMISSIBLE_ANGLE_LIMIT_DEG)
 """The paper's position box and lead angles, orientations ±45°."""
@@ -90,6 +91,9 @@ def paper_admissible() -> Problem:
     """The paper's engine and position box, with orientations ±45°, a frequency band and a
     static-deflection limit."""
     lim = PAPER_ADMISSIBLE_LIMITS
+    best = _best_known("paper-admissible")
+    if best is not None and len(best.design) != PAPER_ADMISSIBLE_SPACE.dim:
+        best = None
     return Problem(
         name="paper-admissible",
         space=PAPER_ADMISSIBLE_SPACE,
@@ -100,6 +104,7 @@ def paper_admissible() -> Problem:
             static_deflection(lim["s_max_m"]),
         ),
         penalty_scale=PAPER_ADMISSIBLE_PENALTY_SCALE_UM,
+        best_known=best,
         description="paper, with every natural frequency in a band and a bounded static sag",
     )
 
