@@ -409,3 +409,38 @@ def test_scripts_exit_2_naming_the_flag(main, argv: list[str], needle: str) -> N
     text = err.getvalue()
     assert needle in text, text
     assert text.count("\n") == 1 and "Traceback" not in text
+
+
+@pytest.mark.parametrize("script", ["amortized", "refinement"])
+def test_an_empty_out_flag_exits_2_before_anything_is_written(
+    script, tmp_path, monkeypatch, capsys
+):
+    """``--out ""`` would be the current folder: it is refused, and nothing lands there."""
+    import importlib
+
+    monkeypatch.chdir(tmp_path)
+    module = importlib.import_module(f"mount_env.benchmark.{script}")
+    with pytest.raises(SystemExit) as stop:
+        module.main(["--out", "", "--no-progress"])
+    assert stop.value.code == 2
+    assert "--out" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_committed_results_re_evaluate():
+    """Every design reported in results/amortized and results/refinement is the problem's value
+    of that design (the default settings, so held_out_problem rebuilds each engine)."""
+    root = Path(__file__).resolve().parents[1] / "results"
+    amortized = root / "amortized" / "results.json"
+    refinement = root / "refinement" / "results.json"
+    if not (amortized.is_file() and refinement.is_file()):
+        pytest.skip("the experiments' results are not committed")
+    saved = json.loads(amortized.read_text(encoding="utf-8"))
+    settings = A.AmortizedSettings()
+    assert saved["settings"]["test_seeds"] == list(settings.test_seeds)
+    problem_of = {s: A.held_out_problem(settings, s) for s in settings.test_seeds}
+    _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
+    _check_cells(saved, "engines", "engine_seed")
+    refined = json.loads(refinement.read_text(encoding="utf-8"))
+    problem = problems.get(refined["problem"])
+    _check_design_entries(refined, lambda entry: problem)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..problems import Problem
+from .jobs import out_path
 from .report import _figure, _save, simple_markdown_table
 from .store import RunStore, StoreError, atomic_output, atomic_write_text
 
@@ -883,7 +884,7 @@ def add_training_flags(parser: argparse.ArgumentParser, default: Any, example: s
 def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
     """--reward, --out and --no-progress."""
     parser.add_argument("--reward", choices=REWARDS, default=default.reward)
-    parser.add_argument("--out", type=Path, default=default.out)
+    parser.add_argument("--out", type=out_path, default=default.out)
     parser.add_argument("--no-progress", action="store_true")
 
 
