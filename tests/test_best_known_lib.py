@@ -83,14 +83,11 @@ def test_the_default_problems_are_every_problem_with_its_own_entry():
         assert target.budget == expected and not target.env_id
 
 
-def test_the_budget_table_holds_the_running_search_budgets():
-    assert bk.BUDGETS == {
-        "paper-admissible": 50_000,
-        "i3-car": 150_000,
-        "v6-60": 150_000,
-        "i4-car": 100_000,
-        "i4-car-robust": 50_000,
-    }
+def test_the_budget_table_holds_the_budgets_of_the_committed_best_knowns():
+    """A rerun of ``best_known.py`` searches at the budgets behind results/best_known.json."""
+    entries = json.loads((ROOT / "results" / "best_known.json").read_text(encoding="utf-8"))
+    for name, budget in bk.BUDGETS.items():
+        assert entries[name]["budget_per_start"] == budget, name
     for name in bk.BUDGETS:
         assert name in problems.names(), name
 
@@ -103,7 +100,7 @@ def test_a_third_party_problem_gets_the_default_budget(scratch_registry):
     budgets = {t.name: t.budget for t in bk.parse_args([]).targets}
     assert budgets["mine"] == bk.EVALUATIONS_PER_DIM * mine.dim == 2000 * 22
     assert budgets["plain"] == 2000 * plain.dim
-    assert budgets["i4-car"] == 100_000
+    assert budgets["i4-car"] == bk.BUDGETS["i4-car"]
     overridden = bk.parse_args(["--budget", "77"]).targets
     assert {t.budget for t in overridden} == {77} and len(overridden) == len(budgets)
 
@@ -111,7 +108,7 @@ def test_a_third_party_problem_gets_the_default_budget(scratch_registry):
 def test_problem_paper_is_its_environment_and_env_and_problems_combine():
     assert bk.parse_args(["--problem", "paper"]).targets == (bk.Target(ENV, bk.ENV_BUDGET, ENV),)
     targets = bk.parse_args(["--env", ENV, "--problem", "i4-car", "--problem", "paper"]).targets
-    assert targets == (bk.Target(ENV, 40_000, ENV), bk.Target("i4-car", 100_000))
+    assert targets == (bk.Target(ENV, 40_000, ENV), bk.Target("i4-car", bk.BUDGETS["i4-car"]))
 
 
 def test_the_store_keys_are_those_of_the_search_as_documented():

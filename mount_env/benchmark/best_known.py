@@ -75,15 +75,17 @@ DEFAULT_STARTS = 8
 ENV_BUDGET = 40_000
 """Evaluations per start on an environment (the paper's: all 8 starts agree to 0.0014 µm)."""
 BUDGETS: dict[str, int] = {
-    "paper-admissible": 50_000,
+    "paper-admissible": 60_000,
+    "i4-car": 50_000,
     "i3-car": 150_000,
     "v6-60": 150_000,
-    "i4-car": 100_000,
-    "i4-car-robust": 50_000,
+    "i4-car-robust": 25_000,
 }
-"""Evaluations per start of each built-in problem: more where the 8 starts of a shorter search
-disagreed (i3-car and v6-60 spread 150 % and 250 % over the best at 50 000), fewer where a
-scenario-heavy evaluation is slow (i4-car-robust: 40 scenarios per design)."""
+"""Evaluations per start of each built-in problem, those of the searches behind
+results/best_known.json (so that a rerun finds their starts in the store): more where the 8
+starts of a shorter search disagreed (i3-car and v6-60 spread 150 % and 250 % over the best at
+50 000), fewer where a scenario-heavy evaluation is slow (i4-car-robust: 40 scenarios per
+design)."""
 EVALUATIONS_PER_DIM = 2000
 """A problem not in :data:`BUDGETS` (a third party's) gets this many evaluations per variable."""
 ENV_OF_PROBLEM = {problem: env_id for env_id, problem in ENV_PROBLEMS.items()}
