@@ -441,6 +441,13 @@ def test_the_committed_results_re_evaluate():
     problem_of = {s: A.held_out_problem(settings, s) for s in settings.test_seeds}
     _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
     _check_cells(saved, "engines", "engine_seed")
+    cars = root / "amortized-cars" / "results.json"
+    if cars.is_file():  # the family mixing layouts: python experiments/amortized.py --problems cars
+        saved = json.loads(cars.read_text(encoding="utf-8"))
+        family = A.AmortizedSettings(problems=tuple(saved["settings"]["problems"]))
+        problem_of = {s: A.held_out_problem(family, s) for s in family.test_seeds}
+        _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
+        _check_cells(saved, "engines", "engine_seed")
     refined = json.loads(refinement.read_text(encoding="utf-8"))
     problem = problems.get(refined["problem"])
     _check_design_entries(refined, lambda entry: problem)
