@@ -22,11 +22,13 @@ a meta-model, a portfolio, ...). Four things make it behave like a built-in:
 - **SciPy's COBYLA warning.** nevergrad calls ``scipy.optimize.minimize(method="COBYLA",
   tol=0)`` (run until the budget, never stop on a tolerance); SciPy's COBYLA (PRIMA) reads
   ``tol=0`` as an invalid RHOEND, replaces it with the smallest valid one (what nevergrad means)
-  and warns "COBYLA: Invalid RHOEND" at every run. That one warning is ignored during a run,
-  nothing else, and the caller's warning filters are put back after it. The filter spans the
-  whole run, not each ask/tell: the worker thread warns after evaluating its start point, i.e.
-  while the caller's thread may already have left the ``tell`` that released it. (Warning
-  filters are process-wide, so other threads' warnings of that text are ignored meanwhile too.)
+  and warns "COBYLA: Invalid RHOEND" at every run; near the end of a budget nevergrad also asks
+  for fewer evaluations than PRIMA's minimum (dim + 2), which PRIMA raises with "COBYLA: Invalid
+  MAXFUN". Those two warnings are ignored during a run, nothing else, and the caller's warning
+  filters are put back after it. The filter spans the whole run, not each ask/tell: the worker
+  thread warns after evaluating its start point, i.e. while the caller's thread may already have
+  left the ``tell`` that released it. (Warning filters are process-wide, so other threads'
+  warnings of that text are ignored meanwhile too.)
 
 One choice of NGOpt escapes all this: ``ParametrizedMetaModel(CmaFmin2)`` (a few to ten
 variables, a few hundred evaluations) runs pycma's ``fmin`` in its worker thread without a seed,
@@ -57,8 +59,9 @@ from ..registry import requires
 #: The global state nevergrad is imported under: its import draws constants from it.
 IMPORT_SEED = 0
 
-#: SciPy's COBYLA warning about nevergrad's ``tol=0`` (a regex matched at the message's start).
-COBYLA_RHOEND_WARNING = r"COBYLA: Invalid RHOEND"
+#: SciPy's COBYLA warnings about nevergrad's ``tol=0`` and about a last call with fewer evaluations
+#: than PRIMA's minimum (a regex matched at the message's start).
+COBYLA_RHOEND_WARNING = r"COBYLA: Invalid (RHOEND|MAXFUN)"
 
 
 def _swap_global_state(state: Any) -> Any:
@@ -96,7 +99,7 @@ __all__ = ["NGOpt"]
 
 @contextlib.contextmanager
 def _quiet_cobyla() -> Iterator[None]:
-    """Ignore SciPy's COBYLA RHOEND warning inside (see the module's docstring), nothing else."""
+    """Ignore SciPy's two COBYLA argument warnings inside (see the module's docstring)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=COBYLA_RHOEND_WARNING, category=UserWarning)
         yield
