@@ -394,6 +394,20 @@ def _pad_batch(batch: dict[str, Any], layout: FamilyLayout, k: int) -> dict[str,
     return batch
 
 
+def _set_family(env: Any, members: tuple[Problem, ...] | None, ranges: Any) -> None:
+    """The family attributes both twins share, set once their base class has resolved the problem:
+    ``problems`` (the members a reset draws from; the one problem without ``problems=``),
+    ``layout`` (the family's action layout; the identity of the one space without it),
+    ``ranges`` (checked for every member) and ``base_engine``."""
+    env._family = members is not None
+    env.problems = members if members is not None else (env.problem,)
+    env.layout = FamilyLayout(tuple(m.space for m in env.problems))
+    env.ranges = _check_ranges(
+        ranges, env.problems if env._family else [env.engine], env._reference, env._family
+    )
+    env.base_engine = env.engine
+
+
 class EngineMountRandomizedEnv(EngineMountEnv):
     """
     ## Description
@@ -522,6 +536,10 @@ class EngineMountRandomizedEnv(EngineMountEnv):
     """
 
     _env_name = "EngineMountRandomized-v0"
+    problems: tuple[Problem, ...]
+    layout: FamilyLayout
+    ranges: EngineRanges
+    base_engine: EngineSpec
 
     def __init__(
         self,
@@ -538,15 +556,7 @@ class EngineMountRandomizedEnv(EngineMountEnv):
             members = resolve_family(problems, problem, engine, design_space)
             problem = members[0]
         super().__init__(engine, design_space, render_mode, reward_weights, problem)
-        self._family = members is not None
-        self.problems: tuple[Problem, ...] = members if members is not None else (self.problem,)
-        """The members a reset draws from (the one problem without ``problems=``)."""
-        self.layout = FamilyLayout(tuple(m.space for m in self.problems))
-        """The family's action layout (the identity of the one space without ``problems=``)."""
-        self.ranges: EngineRanges = _check_ranges(
-            ranges, self.problems if self._family else [self.engine], self._reference, self._family
-        )
-        self.base_engine: EngineSpec = self.engine
+        _set_family(self, members, ranges)
         self._factors = np.ones(len(EngineRanges.names()))
         self._member = 0
         if self._family:
@@ -613,6 +623,10 @@ class EngineMountRandomizedVectorEnv(EngineMountVectorEnv):
     """
 
     _env_name = "EngineMountRandomized-v0"
+    problems: tuple[Problem, ...]
+    layout: FamilyLayout
+    ranges: EngineRanges
+    base_engine: EngineSpec
 
     def __init__(
         self,
@@ -630,13 +644,7 @@ class EngineMountRandomizedVectorEnv(EngineMountVectorEnv):
             members = resolve_family(problems, problem, engine, design_space)
             problem = members[0]
         super().__init__(num_envs, engine, design_space, render_mode, reward_weights, problem)
-        self._family = members is not None
-        self.problems: tuple[Problem, ...] = members if members is not None else (self.problem,)
-        self.layout = FamilyLayout(tuple(m.space for m in self.problems))
-        self.ranges: EngineRanges = _check_ranges(
-            ranges, self.problems if self._family else [self.engine], self._reference, self._family
-        )
-        self.base_engine: EngineSpec = self.engine
+        _set_family(self, members, ranges)
         self._scenarios: list[tuple[EngineSpec, ...]] = [self.problem.scenarios] * self.num_envs
         self._rendered_engines: list[EngineSpec] = [s[0] for s in self._scenarios]
         self._factors = np.ones((self.num_envs, len(EngineRanges.names())))
