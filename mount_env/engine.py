@@ -14,7 +14,7 @@ dataclass fields, so a new field cannot be forgotten in a hand-written key. ``bo
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Any, TypeVar
@@ -115,7 +115,10 @@ class EngineSpec:
     mount_damping_s: float = _f(0.005, None, "non_negative", batch=True)
     """Stiffness-proportional damping beta_d of each mount: C_i = beta_d K_i (assumed)."""
     bank_angles_deg: tuple[float, ...] | None = _f(None, "shape")
-    """Bank angle γ_j of each cylinder's axis, rotated about Z from X; None: all 0 (inline)."""
+    """Bank angle γ_j of each cylinder's axis, rotated about Z from X; None: all 0 (inline).
+
+    All zeros are stored as None, so that ``dataclasses.replace(engine, n_cylinders=...)`` on an
+    inline engine needs no bank angles restated; :attr:`banks_deg` gives the n angles."""
     cylinder_z_m: tuple[float, ...] | None = _f(None, "shape")
     """Explicit crank-axis positions z_j of the throws; None keeps the pitch rule."""
     crank_axis_m: tuple[float, float] = _f((0.0, 0.0), "shape")
@@ -123,7 +126,9 @@ class EngineSpec:
     firing_angles_deg: tuple[float, ...] | None = _f(None, "shape")
     """Crank angle θ = ωt in [0, 720) at which cylinder j is at firing TDC; needed by a cycle."""
     pressure_cycle: PressureCycle | None = _f(None, "shape")  # noqa: RUF009
-    """None: constant ``gas_pressure_pa`` (the paper); otherwise the four-stroke cycle (§10)."""
+    """None: constant ``gas_pressure_pa`` (the paper); otherwise the four-stroke cycle (§10).
+    A mapping ``{"samples_pa": [...]}`` (what :meth:`as_dict` and a JSON env spec write) is
+    accepted and stored as the :class:`PressureCycle` it describes."""
     secondary_balancer: float = _f(0.0, "scale")
     """s in [0, 1]: share of the second-order reciprocating force a Lanchester pair cancels."""
     gravity_m_s2: tuple[float, float, float] = _f((-9.81, 0.0, 0.0), None)
@@ -197,8 +202,8 @@ class EngineSpec:
         banks = self._per_cylinder(
             "bank_angles_deg", "finite bank angles in degrees", optional=True
         )
-        if banks is None:
-            banks = (0.0,) * n
+        if banks is not None and not any(banks):
+            banks = None  # inline: the default, so that a change of n_cylinders keeps it
         z = self._per_cylinder("cylinder_z_m", "finite crank-axis positions in m", optional=True)
         axis = real_array(
             self.crank_axis_m,
@@ -219,7 +224,7 @@ class EngineSpec:
             raise ValueError(
                 f"EngineSpec.secondary_balancer must be a share in [0, 1], got {balancer!r}"
             )
-        if balancer > 0.0 and any(b != 0.0 for b in banks):
+        if balancer > 0.0 and banks is not None:
             raise ValueError(
                 f"EngineSpec.secondary_balancer={balancer!r} needs an inline engine (all "
                 f"bank_angles_deg 0), got bank_angles_deg={list(banks)!r}; a Lanchester "
@@ -230,12 +235,7 @@ class EngineSpec:
                 f"EngineSpec.side_force_couple must be True or False, got "
                 f"{describe(self.side_force_couple)}"
             )
-        cycle = self.pressure_cycle
-        if cycle is not None and not isinstance(cycle, PressureCycle):
-            raise ValueError(
-                "EngineSpec.pressure_cycle must be None or a mount_env.PressureCycle, got "
-                f"{describe(cycle)}"
-            )
+        cycle = _check_cycle(self.pressure_cycle)
         firing = self._per_cylinder(
             "firing_angles_deg", "finite firing angles in [0, 720) degrees", optional=True
         )
@@ -247,7 +247,7 @@ class EngineSpec:
             )
         if firing is not None:
             for j, (theta, phase, bank) in enumerate(
-                zip(firing, self.crank_phases_deg, banks, strict=True)
+                zip(firing, self.crank_phases_deg, banks or (0.0,) * n, strict=True)
             ):
                 if not 0.0 <= theta < 720.0:
                     raise ValueError(
@@ -269,6 +269,7 @@ class EngineSpec:
         object.__setattr__(self, "secondary_balancer", balancer)
         object.__setattr__(self, "side_force_couple", bool(self.side_force_couple))
         object.__setattr__(self, "firing_angles_deg", firing)
+        object.__setattr__(self, "pressure_cycle", cycle)
         object.__setattr__(
             self, "mount_stiffness_factors", _check_factors(self.mount_stiffness_factors)
         )
@@ -287,6 +288,13 @@ class EngineSpec:
         a4 = lam**3 / 4.0 + 3.0 * lam**5 / 16.0
         a6 = 9.0 * lam**5 / 128.0
         return a2, a4, a6
+
+    @property
+    def banks_deg(self) -> tuple[float, ...]:
+        """γ_j of every cylinder: ``bank_angles_deg``, or n zeros for an inline engine (None)."""
+        if self.bank_angles_deg is None:
+            return (0.0,) * self.n_cylinders
+        return self.bank_angles_deg
 
     @property
     def throw_z_m(self) -> np.ndarray:
@@ -341,6 +349,18 @@ FORCE_FIELDS: tuple[str, ...] = FORCE_SHAPE_FIELDS + FORCE_SCALE_FIELDS
 def force_key(engine: EngineSpec, names: tuple[str, ...] = FORCE_SHAPE_FIELDS) -> tuple:
     """The values of ``names`` (by default the force-shape fields): a hashable cache key."""
     return tuple(getattr(engine, name) for name in names)
+
+
+def _check_cycle(value: object) -> PressureCycle | None:
+    """None, a PressureCycle, or the mapping ``{"samples_pa": ...}`` that :meth:`as_dict` writes."""
+    if value is None or isinstance(value, PressureCycle):
+        return value
+    if isinstance(value, Mapping) and set(value) == {"samples_pa"}:
+        return PressureCycle(samples_pa=value["samples_pa"])
+    raise ValueError(
+        "EngineSpec.pressure_cycle must be None, a mount_env.PressureCycle or a mapping "
+        f'{{"samples_pa": [...]}} (as EngineSpec.as_dict writes), got {describe(value)}'
+    )
 
 
 def _check_stiffness_row(value: object) -> tuple[float, float, float]:

@@ -87,7 +87,7 @@ def _terms(theta: np.ndarray, engine: EngineSpec) -> _Terms:
     """Every term of §9 per unit scale, at crank angles θ = ωt (radians), shape (T,)."""
     r, rod, lam = engine.crank_radius_m, engine.rod_length_m, engine.lambda_ratio
     a2, a4, a6 = engine.fourier_constants
-    gamma = np.deg2rad(np.asarray(engine.bank_angles_deg))
+    gamma = np.deg2rad(np.asarray(engine.banks_deg))
     crank = theta[:, None] + np.deg2rad(np.asarray(engine.crank_phases_deg))  # a_j
     psi = crank - gamma  # (T, n): the crank angle from each cylinder's own axis
     x_c, y_c = engine.crank_axis_m

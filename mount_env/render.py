@@ -47,7 +47,7 @@ def _block_outline(engine: EngineSpec) -> dict[str, tuple[float, float]]:
     margin = 0.5 * max(engine.bore_m, float(np.min(np.diff(z))) if z.size > 1 else 0.0) + 0.03
     x_c, y_c = engine.crank_axis_m
     reach = engine.crank_radius_m + engine.rod_length_m + 0.5 * engine.bore_m + 0.04
-    lean = float(np.max(np.abs(np.sin(np.deg2rad(engine.bank_angles_deg))))) * reach
+    lean = float(np.max(np.abs(np.sin(np.deg2rad(engine.banks_deg))))) * reach
     return {
         "x": (x_c - (engine.crank_radius_m + 0.07), x_c + reach),
         "y": (y_c - (0.5 * engine.bore_m + 0.06 + lean), y_c + 0.5 * engine.bore_m + 0.06 + lean),

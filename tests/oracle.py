@@ -56,7 +56,8 @@ def generalized_force(engine, leads_deg: np.ndarray, theta_rad: np.ndarray) -> n
     a4 = lam**3 / 4 + 3 * lam**5 / 16
     a6 = 9 * lam**5 / 128
     n = engine.n_cylinders
-    banks = np.radians(np.asarray(_field(engine, "bank_angles_deg", np.zeros(n)), dtype=float))
+    banks = _field(engine, "bank_angles_deg", None)  # None: inline
+    banks = np.radians(np.zeros(n) if banks is None else np.asarray(banks, dtype=float))
     xc, yc = np.asarray(_field(engine, "crank_axis_m", (0.0, 0.0)), dtype=float)
     couple = bool(_field(engine, "side_force_couple", False))
     balancer = float(_field(engine, "secondary_balancer", 0.0))

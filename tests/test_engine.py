@@ -101,7 +101,7 @@ def _cycle():
 
 def test_the_family_fields_default_to_the_paper_engine():
     e = PAPER_ENGINE
-    assert e.bank_angles_deg == (0.0,) * 4 and e.cylinder_z_m is None
+    assert e.bank_angles_deg is None and e.banks_deg == (0.0,) * 4 and e.cylinder_z_m is None
     assert e.crank_axis_m == (0.0, 0.0) and e.firing_angles_deg is None
     assert e.pressure_cycle is None and e.secondary_balancer == 0.0
     assert e.gravity_m_s2 == (-9.81, 0.0, 0.0) and e.side_force_couple is False

@@ -51,7 +51,7 @@ def test_every_preset_passes_the_engine_checks_again(name):
 def test_firing_angles_are_even_and_each_a_tdc_of_its_cylinder(name):
     engine = ENGINES[name]
     firing = np.asarray(engine.firing_angles_deg)
-    phases, banks = np.asarray(engine.crank_phases_deg), np.asarray(engine.bank_angles_deg)
+    phases, banks = np.asarray(engine.crank_phases_deg), np.asarray(engine.banks_deg)
     assert np.all((firing >= 0.0) & (firing < 720.0))
     np.testing.assert_allclose(np.sort(firing), np.arange(engine.n_cylinders) * 720.0 / len(firing))
     residue = np.mod(firing + phases - banks, 360.0)
@@ -98,7 +98,7 @@ def test_car_presets_use_the_couple_a_cycle_and_a_crank_axis_below_the_mass_cent
 def test_balance_masses_are_the_documented_share(name):
     engine = ENGINES[name]
     r = engine.crank_radius_m
-    inline = not np.any(engine.bank_angles_deg)
+    inline = engine.bank_angles_deg is None
     expected = engine.rotating_mass_kg * r
     if not inline:
         expected += engine.reciprocating_mass_kg * r / 2.0

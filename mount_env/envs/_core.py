@@ -27,6 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .._checks import real_array
 from ..design import PAPER_SPACE, DesignSpace
 from ..engine import PAPER_ENGINE, EngineSpec
 from ..problems import Problem, ProblemEvaluation
@@ -184,12 +185,8 @@ def check_start_designs(
     name = 'options["design"]'
     d = design_space.dim
     shapes = f"({d},)" + ("" if batch is None else f" or ({batch}, {d})")
-    try:
-        array = np.asarray(designs, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"{name} must be a physical design of shape {shapes}, got {designs!r}"
-        ) from error
+    # The package's one check (that of Problem.evaluate): no strings, bools or complex numbers.
+    array = real_array(designs, name, allowed=f"a physical design of shape {shapes}", finite=False)
     if array.shape == (d,):
         array = array[None]
     elif batch is None or array.shape != (batch, d):
@@ -347,7 +344,33 @@ def evaluate_problem(
     computed whenever ``with_frequencies`` is set (the infos report them), not only when the
     problem has constraints.
     """
-    return problem.evaluate(designs, scenarios=scenarios, with_frequencies=with_frequencies)
+    result = problem.evaluate(designs, scenarios=scenarios, with_frequencies=with_frequencies)
+    _check_result(problem, result)
+    return result
+
+
+def _check_result(problem: Problem, result: ProblemEvaluation) -> None:
+    """No silent NaN reward: a problem (a plugin's, say) whose value, penalised value or
+    constraints are not finite is refused, as the optimiser runner refuses them."""
+    for what, values in (
+        ("value", result.value),
+        ("penalized", result.penalized),
+        ("constraints", result.constraints),
+    ):
+        bad = ~np.isfinite(np.asarray(values, dtype=float))
+        if bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            column = ""
+            if len(index) > 1:
+                names = result.constraint_names
+                label = names[index[1]] if index[1] < len(names) else str(index[1])
+                column = f", constraint {label!r}"
+            raise ValueError(
+                f"problem {problem.name!r} returned a non-finite {what} "
+                f"({float(np.asarray(values)[index])!r}) for design {index[0]}{column}; "
+                "an environment needs finite values for its reward (fix the problem's "
+                "evaluate or constraints)"
+            )
 
 
 def evaluation_batch(designs: np.ndarray, result: ProblemEvaluation) -> dict[str, Any]:

@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
+from .._checks import real_array
 from ..design import DesignParts, DesignSpace
 from ..engine import EngineSpec, replace_batch
 from ..problems import Problem
@@ -71,13 +72,13 @@ class EngineRanges:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            try:
-                low, high = (float(v) for v in value)
-            except (TypeError, ValueError) as error:
-                raise ValueError(
-                    f"EngineRanges.{field.name} must be a pair (low, high) of factors, "
-                    f"got {value!r}"
-                ) from error
+            # The package's shared check: "12" or (0.9, True) is refused, not read as numbers.
+            low, high = real_array(
+                value,
+                f"EngineRanges.{field.name}",
+                (2,),
+                allowed="a pair (low, high) of finite factors with 0 < low <= high",
+            ).tolist()
             if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
                 raise ValueError(
                     f"EngineRanges.{field.name} must be finite factors with 0 < low <= high, "

@@ -433,7 +433,8 @@ class Problem:
         n, m = X.shape[0], self.n_constraints
         if scenarios is None or n == 0:
             s = len(self.scenarios)
-            if s == 1:  # one shared engine: the very call (and bits) of peak_displacement
+            if s == 1 or n == 0:  # one shared engine: the very call (and bits) of peak_displacement
+                # (an empty batch needs an engine for its layout, not one per row)
                 rows, engine = X, self.scenarios[0]
             else:
                 rows, engine = np.repeat(X, s, axis=0), list(self.scenarios) * n
@@ -484,8 +485,14 @@ class Problem:
         return self.__call__
 
     def __call__(self, X: np.ndarray) -> Any:
-        """Normalised designs (B, dim) → ConstrainedValues (constrained) or values (B,)."""
-        result = self.evaluate(self.space.to_physical(np.atleast_2d(np.asarray(X, dtype=float))))
+        """Normalised designs (B, dim) → ConstrainedValues (constrained) or values (B,).
+
+        ``X`` goes through the check of :meth:`evaluate` (no strings, bools or complex numbers,
+        finite), under its own name, before it is mapped to physical designs.
+        """
+        name = f"problem {self.name!r}: normalised designs X"
+        X = check_designs(X, self.dim, name=name)
+        result = self.evaluate(self.space.to_physical(np.atleast_2d(X)))
         if not self.constraints:
             return result.value
         from optimizers import ConstrainedValues
