@@ -12,7 +12,16 @@ import numbers
 
 import numpy as np
 
-__all__ = ["describe", "entry", "integer", "real_array", "real_scalar"]
+__all__ = [
+    "RESOLVED_MAGNITUDE",
+    "check_resolved",
+    "describe",
+    "entry",
+    "integer",
+    "out_of_range",
+    "real_array",
+    "real_scalar",
+]
 
 _NUMERIC_KINDS = "iuf"
 
@@ -152,3 +161,41 @@ def real_array(
             "(allowed: any finite real number)"
         )
     return array
+
+
+RESOLVED_MAGNITUDE: tuple[float, float] = (1e-20, 1e20)
+"""(smallest, largest) magnitude, in SI units, of a non-zero physical value of an engine (its
+scalars, inertia eigenvalues, gravity, lengths, pressures, stiffnesses and stiffness factors).
+
+Why: the model's forces are products such as m r ω² and p π D²/4, its statics K⁻¹(m g + F₀) and
+its modes need M⁻¹ and J⁻¹; within this range none of them comes near floating-point overflow
+(1.8e308) or underflow, beyond it a result would be inf, NaN or quietly wrong. Anything physical,
+and any scaling of it by many orders of magnitude, lies inside."""
+
+
+def out_of_range(array: np.ndarray, positive: bool) -> np.ndarray:
+    """Entries whose magnitude lies beyond :data:`RESOLVED_MAGNITUDE`: above its largest, or,
+    for a ``positive`` quantity (a mass, a length, a stiffness), below its smallest. A signed or
+    non-negative quantity may be 0 or tiny: it only makes its term small."""
+    low, high = RESOLVED_MAGNITUDE
+    size = np.abs(array)
+    return (size > high) | (size < low) if positive else size > high
+
+
+def check_resolved(value: object, name: str, *, positive: bool) -> None:
+    """A ValueError naming ``name`` when some entry of ``value`` is beyond the resolved range."""
+    low, high = RESOLVED_MAGNITUDE
+    if type(value) is float:  # the fast path of the scalar fields
+        if abs(value) <= high and (not positive or abs(value) >= low):
+            return
+    array = np.asarray(value, dtype=float)
+    bad = out_of_range(array, positive)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = "".join(f"[{i}]" for i in index)
+        allowed = f"{low:g} to {high:g}" if positive else f"up to {high:g}"
+        raise ValueError(
+            f"{name}{where}={float(array[index])!r} is beyond what the model resolves: "
+            f"allowed magnitudes {allowed} (SI units), so that forces, statics and modes stay "
+            "clear of floating-point overflow and underflow"
+        )

@@ -21,7 +21,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ._checks import describe, integer, real_array, real_scalar
+from ._checks import check_resolved, describe, integer, real_array, real_scalar
+from ._checks import out_of_range as _out_of_range
 from .pressure import PressureCycle
 
 __all__ = [
@@ -53,13 +54,16 @@ TDC_TOLERANCE_DEG = 1e-9
 
 
 def _column_ok(array: np.ndarray, bound: str) -> np.ndarray:
-    """The rule ``bound`` applied to every entry of a column at once (finite and in range)."""
+    """The rule ``bound`` applied to every entry of a column at once (finite and in range,
+    the resolved range :data:`RESOLVED_MAGNITUDE` included)."""
     rule = _BOUNDS[bound]
     ok = np.isfinite(array)
     if "above" in rule:
         ok &= array > rule["above"]
     if "at_least" in rule:
         ok &= array >= rule["at_least"]
+    with np.errstate(invalid="ignore"):  # NaN is refused by isfinite already
+        ok &= ~_out_of_range(array, "above" in rule)
     return ok
 
 
@@ -152,6 +156,9 @@ class EngineSpec:
                     f"EngineSpec.{spec_field.name}",
                     **_BOUNDS[bound],
                 )
+                check_resolved(
+                    value, f"EngineSpec.{spec_field.name}", positive="above" in _BOUNDS[bound]
+                )
                 object.__setattr__(self, spec_field.name, value)
         n_cylinders = integer(self.n_cylinders, "EngineSpec.n_cylinders", at_least=1)
         object.__setattr__(self, "n_cylinders", n_cylinders)
@@ -164,12 +171,14 @@ class EngineSpec:
             raise ValueError(
                 f"EngineSpec.inertia_kg_m2 must be symmetric, got {inertia.tolist()!r}"
             )
-        smallest = float(np.linalg.eigvalsh(inertia)[0])
+        eigenvalues = np.linalg.eigvalsh(inertia)
+        smallest = float(eigenvalues[0])
         if not smallest > 0.0:
             raise ValueError(
                 "EngineSpec.inertia_kg_m2 must be positive definite (all eigenvalues > 0), "
                 f"got smallest eigenvalue {smallest!r} for {inertia.tolist()!r}"
             )
+        check_resolved(eigenvalues, "EngineSpec.inertia_kg_m2 eigenvalues", positive=True)
         if not self.crank_radius_m < self.rod_length_m:
             raise ValueError(
                 "EngineSpec crank_radius_m / rod_length_m (lambda) must be < 1, got "
@@ -217,6 +226,13 @@ class EngineSpec:
             (3,),
             allowed="three finite numbers (g_x, g_y, g_z) in m/s² in the body frame",
         )
+        for name, values in (
+            ("cylinder_z_m", z),
+            ("crank_axis_m", axis),
+            ("gravity_m_s2", gravity),
+        ):
+            if values is not None:
+                check_resolved(values, f"EngineSpec.{name}", positive=False)
         balancer = real_scalar(
             self.secondary_balancer, "EngineSpec.secondary_balancer", at_least=0.0
         )
@@ -358,8 +374,8 @@ def _check_cycle(value: object) -> PressureCycle | None:
     if isinstance(value, Mapping) and set(value) == {"samples_pa"}:
         return PressureCycle(samples_pa=value["samples_pa"])
     raise ValueError(
-        "EngineSpec.pressure_cycle must be None, a mount_env.PressureCycle or a mapping "
-        f'{{"samples_pa": [...]}} (as EngineSpec.as_dict writes), got {describe(value)}'
+        "EngineSpec.pressure_cycle must be None or a mount_env.PressureCycle (or the mapping "
+        f'{{"samples_pa": [...]}} that EngineSpec.as_dict writes), got {describe(value)}'
     )
 
 
@@ -371,13 +387,14 @@ def _check_stiffness_row(value: object) -> tuple[float, float, float]:
         (3,),
         allowed="three values (k_x, k_y, k_z), each a finite number > 0",
     )
-    ok = _column_ok(stiffness, _STIFFNESS_RULE)
+    ok = np.isfinite(stiffness) & (stiffness > 0.0)
     for axis in range(3):
         if not ok[axis]:
             raise ValueError(
                 f"EngineSpec.mount_stiffness_n_m[{axis}] (k_{'xyz'[axis]}) must be a "
                 f"finite number > 0, got {float(stiffness[axis])!r}"
             )
+    check_resolved(stiffness, "EngineSpec.mount_stiffness_n_m", positive=True)
     return tuple(float(k) for k in stiffness)  # type: ignore[return-value]
 
 
@@ -391,13 +408,14 @@ def _check_factors(value: object) -> tuple[tuple[float, float, float], ...] | No
         raise ValueError(
             f"EngineSpec.mount_stiffness_factors must be {allowed}, got shape {factors.shape}"
         )
-    ok = _column_ok(factors, "positive")
+    ok = np.isfinite(factors) & (factors > 0.0)
     if not ok.all():
         mount, axis = (int(i) for i in np.argwhere(~ok)[0])
         raise ValueError(
             f"EngineSpec.mount_stiffness_factors[{mount}][{axis}] (f_{'xyz'[axis]} of mount "
             f"{mount + 1}) must be a finite number > 0, got {float(factors[mount, axis])!r}"
         )
+    check_resolved(factors, "EngineSpec.mount_stiffness_factors", positive=True)
     return tuple(tuple(float(v) for v in row) for row in factors)  # type: ignore[misc]
 
 

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import check_resolved
+
 __all__ = ["MAX_HALF_ORDER", "MIN_SAMPLES", "PressureCycle", "synthetic_pressure_cycle"]
 
 MAX_HALF_ORDER = 24
@@ -70,6 +72,7 @@ class PressureCycle:
                 "PressureCycle.samples_pa must be finite and >= 0 Pa, got "
                 f"{float(array[k])!r} at sample {k}"
             )
+        check_resolved(array, "PressureCycle.samples_pa", positive=False)
         object.__setattr__(self, "samples_pa", tuple(array.tolist()))
 
     def __hash__(self) -> int:

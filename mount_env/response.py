@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import _kernel
-from ._checks import integer, real_array, real_scalar
+from ._checks import RESOLVED_MAGNITUDE, integer, out_of_range, real_array, real_scalar
 from .design import DesignParts, DesignSpace, check_designs
 from .engine import PAPER_ENGINE, EngineSpec, cached
 from .excitation import (
@@ -250,13 +250,18 @@ def _as_batch(
     array = check_designs(designs, space.dim, name=name, context=context)
     batch = np.atleast_2d(array)
     parts = space.split(batch)
-    if parts.stiffness_n_m is not None and not np.all(parts.stiffness_n_m > 0.0):
-        bad = np.argwhere(~(parts.stiffness_n_m > 0.0))[0]
-        variable = space.part_names.stiffness_n_m[int(bad[1]), int(bad[2])]
-        raise ValueError(
-            f"{name}: design {int(bad[0])}'s {variable} (a mount stiffness) must be "
-            f"> 0 N/m, got {float(parts.stiffness_n_m[tuple(bad)])!r}"
-        )
+    if parts.stiffness_n_m is not None:
+        k = parts.stiffness_n_m
+        ok = (k > 0.0) & ~out_of_range(k, positive=True)
+        if not np.all(ok):
+            bad = np.argwhere(~ok)[0]
+            variable = space.part_names.stiffness_n_m[int(bad[1]), int(bad[2])]
+            low, high = RESOLVED_MAGNITUDE
+            raise ValueError(
+                f"{name}: design {int(bad[0])}'s {variable} (a mount stiffness) must be "
+                f"> 0 N/m and within what the model resolves ({low:g} to {high:g} N/m), got "
+                f"{float(k[tuple(bad)])!r}"
+            )
     return _Batch(batch, array.ndim == 1, space, parts)
 
 
@@ -272,19 +277,33 @@ def _local_stiffness(parts: DesignParts, engines: _Engines) -> np.ndarray:
             f"space has n_mounts={n_mounts}; give one (f_x, f_y, f_z) per mount"
         )
     if parts.stiffness_n_m is not None:
-        if factors is None:
-            return np.ascontiguousarray(parts.stiffness_n_m)
-        return np.ascontiguousarray(parts.stiffness_n_m * factors)
+        k_design = parts.stiffness_n_m if factors is None else parts.stiffness_n_m * factors
+        _check_spread(k_design, "design")
+        return np.ascontiguousarray(k_design)
     k_local = engines.k_local.get(n_mounts)
-    if k_local is None:
+    if k_local is None:  # checked once per engine (view) and layout, then cached
         shape = (engines.stiffness.shape[0], n_mounts, 3)
         k_local = np.broadcast_to(engines.stiffness[:, None, :], shape)
         if factors is not None:
             k_local = k_local * factors
+        _check_spread(k_local, "engine")
         k_local = np.ascontiguousarray(k_local)
         k_local.setflags(write=False)
         engines.k_local[n_mounts] = k_local
     return k_local
+
+
+def _check_spread(k_local: np.ndarray, what: str) -> None:
+    """Refuse local stiffness values (rows, n_m, 3) spread wider than :data:`STIFFNESS_SPREAD`."""
+    with np.errstate(over="ignore"):
+        ratio = k_local.max(axis=(-1, -2)) / k_local.min(axis=(-1, -2))
+    if np.any(ratio > STIFFNESS_SPREAD):
+        bad = int(np.flatnonzero(ratio > STIFFNESS_SPREAD)[0])
+        raise ValueError(
+            f"{what} {bad}: the mounts' local stiffness values (with mount_stiffness_factors) "
+            f"span {k_local[bad].min():.3g} to {k_local[bad].max():.3g} N/m, a ratio of "
+            f"{ratio[bad]:.3g}, beyond what the model resolves (at most {STIFFNESS_SPREAD:g})"
+        )
 
 
 # The kernel -------------------------------------------------------------------------------------
@@ -472,8 +491,27 @@ def _orbit_peaks(
 
 # Modes, statics -----------------------------------------------------------------------------------
 
-_RIGID_SHARE = 1e-9
-"""A mode with ω_n² below this share of the largest is a rigid-body mode (rounding level)."""
+_RIGID_SPREAD = 1e-7
+"""Mounts whose spread off a point (off a line) is below this share of their distance from the
+origin (of their extent along the line) count as coincident (collinear): see :func:`_rigid_count`.
+A lateral offset ε over a span L leaves a mode of ω² ∝ (ε/L)², which at 1e-7 is at the rounding
+level of the other modes' ω² and cannot be told from a free motion."""
+
+_SUSPECT_SHARE = 1e-9
+"""Only a design whose lowest ω² is below this share of its largest can be rigid or unresolved,
+so only then is the geometry looked at (a cost the common case does not pay)."""
+
+RESOLVED_FREQUENCY_SHARE = 1e-13
+"""The smallest ω² of a mode that is not rigid, as a share of the largest, that the symmetric
+eigensolver resolves: its absolute error is about ε‖M^-1/2 K M^-T/2‖ = 2.2e-16 ω²_max, so at this
+share a frequency is good to about 0.1 %. A wider spread (a mount 1e10 times stiffer than the
+others, a mass 1e20 times the inertia) is a ValueError, not a wrong frequency."""
+
+STIFFNESS_SPREAD = 1e12
+"""The largest ratio of the mounts' local stiffness values (k_x, k_y, k_z of every mount, times
+``mount_stiffness_factors``) the harmonic solve resolves: the dynamic stiffness is then
+conditioned to about 1e12 and D is good to about 1e-4 (a mount 1e14 times stiffer than the
+others still gives D within 1e-4 of its pinned limit, 1e20 gives a wrong D)."""
 
 
 def _modes(stiffness: np.ndarray, engines: _Engines) -> tuple[np.ndarray, np.ndarray]:
@@ -489,9 +527,46 @@ def _modes(stiffness: np.ndarray, engines: _Engines) -> tuple[np.ndarray, np.nda
     return np.sqrt(np.clip(eigenvalues, 0.0, None)) / (2.0 * np.pi), shapes
 
 
-def _rigid(frequencies: np.ndarray) -> np.ndarray:
+def _rigid_count(positions: np.ndarray) -> np.ndarray:
+    """How many rigid-body modes each layout (B, n_m, 3) leaves free: 3 (coincident mounts),
+    1 (collinear mounts) or 0.
+
+    Why geometry and not the size of ω²: every K_i is positive definite (all local stiffness
+    values > 0), so K q = 0 exactly when T_i q = 0 for every mount, i.e. u + θ × r_i = 0: when
+    the mounts sit at one point (θ free) or on one line (θ along it). That is independent of the
+    stiffness, the mass and the units, so a wide spread of them (a mount 1e9 times stiffer, a
+    heavy block) cannot make a soft mode look rigid, as a threshold on ω²/ω²_max did.
+    """
+    n_designs, n_mounts = positions.shape[:2]
+    if n_mounts == 1:
+        return np.full(n_designs, 3)
+    offsets = positions[:, 1:, :] - positions[:, :1, :]
+    spread = np.linalg.svd(offsets, compute_uv=False)  # (B, min(n_m - 1, 3)), descending
+    size = np.abs(positions).max(axis=(-1, -2))
+    coincident = spread[:, 0] <= _RIGID_SPREAD * size
+    collinear = spread[:, 1] <= _RIGID_SPREAD * spread[:, 0] if spread.shape[1] > 1 else True
+    return np.where(coincident, 3, np.where(collinear, 1, 0))
+
+
+def _rigid(frequencies: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The rigid-body flags (B, 6): the lowest :func:`_rigid_count` modes. The other modes' ω²
+    must be resolved (:data:`RESOLVED_FREQUENCY_SHARE` of the largest), else a ValueError."""
     squared = frequencies**2
-    return squared <= _RIGID_SHARE * squared.max(axis=-1, keepdims=True)
+    if not np.any(squared[:, 0] <= _SUSPECT_SHARE * squared[:, -1]):
+        return np.zeros(frequencies.shape, dtype=bool)  # the common case, without the geometry
+    count = _rigid_count(positions)
+    first_free = np.take_along_axis(squared, np.minimum(count, 5)[:, None], axis=-1)[:, 0]
+    unresolved = first_free < RESOLVED_FREQUENCY_SHARE * squared[:, -1]
+    if unresolved.any():
+        bad = int(np.flatnonzero(unresolved)[0])
+        raise ValueError(
+            f"design {bad}: its natural frequencies span {frequencies[bad, 0]:.3g} to "
+            f"{frequencies[bad, -1]:.3g} Hz, beyond what the model resolves: the smallest "
+            f"non-rigid ω² must be at least {RESOLVED_FREQUENCY_SHARE:g} of the largest (the "
+            "mounts' stiffness, the mass and inertia or the mount positions differ by too many "
+            "orders of magnitude)"
+        )
+    return np.arange(6) < count[:, None]
 
 
 def _energy(shapes: np.ndarray, mass: np.ndarray) -> np.ndarray:
@@ -518,8 +593,19 @@ def _statics(
         q_s[equilibrium] = np.linalg.solve(stiffness[equilibrium], load[equilibrium][..., None])[
             ..., 0
         ]
-    deflection = np.linalg.norm(kinematic_maps(parts.positions_m) @ q_s[:, None, :, None], axis=-2)
-    return deflection[..., 0], q_s, equilibrium
+    with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+        deflection = np.linalg.norm(
+            kinematic_maps(parts.positions_m) @ q_s[:, None, :, None], axis=-2
+        )[..., 0]
+    finite = np.isfinite(deflection).all(axis=-1) & np.isfinite(q_s).all(axis=-1)
+    if not np.all(finite | ~equilibrium):
+        bad = int(np.flatnonzero(~finite & equilibrium)[0])
+        raise ValueError(
+            f"design {bad}: the static deflection under gravity and the mean force is not "
+            "finite (it overflows); the engine's weight, mean force or mount stiffness is beyond "
+            "what the model resolves for this design"
+        )
+    return deflection, q_s, equilibrium
 
 
 def _roll_angle(shapes: np.ndarray, energy: np.ndarray, axis: np.ndarray) -> tuple:
@@ -629,7 +715,7 @@ def _evaluate_batch(
     if not with_frequencies:
         return Evaluation(peaks, peaks.max(axis=-1), None, None, *force_fields)
     frequencies, shapes = _modes(solution.stiffness, engines)
-    rigid = _rigid(frequencies)
+    rigid = _rigid(frequencies, batch.parts.positions_m)
     energy = _energy(shapes, engines.mass)
     deflection, q_s, equilibrium = _statics(solution.stiffness, rigid, batch.parts, engines)
     angle, _ = _roll_angle(shapes, energy, _tra(engines.first))
@@ -754,7 +840,10 @@ def rigid_body_modes(
     Coincident or collinear mounts leave the block free to turn about a point or a line: such
     modes have zero stiffness, and their "frequency" is rounding noise.
     """
-    return _rigid(natural_frequencies(designs, engine, space=space))
+    batch, _, _, frequencies, _ = _modal_batch(designs, engine, space)
+    if frequencies.shape[0] == 0:
+        return np.zeros((0, 6), dtype=bool)
+    return _unbatch(_rigid(frequencies, batch.parts.positions_m), batch.single)
 
 
 class ModalEnergy(NamedTuple):
@@ -821,7 +910,8 @@ def static_deflection(
     if stiffness.shape[0] == 0:
         n = batch.space.n_mounts
         return StaticResult(np.zeros((0, n)), np.zeros((0, 6)), np.zeros(0, dtype=bool))
-    deflection, q_s, equilibrium = _statics(stiffness, _rigid(frequencies), batch.parts, engines)
+    rigid = _rigid(frequencies, batch.parts.positions_m)
+    deflection, q_s, equilibrium = _statics(stiffness, rigid, batch.parts, engines)
     if batch.single:
         return StaticResult(deflection[0], q_s[0], bool(equilibrium[0]))
     return StaticResult(deflection, q_s, equilibrium)
