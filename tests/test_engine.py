@@ -184,3 +184,20 @@ def test_replace_batch_applies_the_constructors_rules_to_columns():
         replace_batch(PAPER_ENGINE, **columns)
     good = replace_batch(PAPER_ENGINE, mount_damping_s=np.array([0.0, 0.2]))
     assert good == [dataclasses.replace(PAPER_ENGINE, mount_damping_s=v) for v in (0.0, 0.2)]
+
+
+def test_changing_the_cylinder_count_of_an_inline_engine_needs_no_default_restated():
+    """The constructor used to store bank_angles_deg=None as (0, 0, 0, 0), which replace then
+    passed back with the new n_cylinders=3 and the constructor refused."""
+    three = dataclasses.replace(PAPER_ENGINE, n_cylinders=3, crank_phases_deg=(0, 240, 120))
+    assert three.n_cylinders == 3 and three.bank_angles_deg is None
+    assert three.banks_deg == (0.0, 0.0, 0.0)
+    # Explicit zeros are the inline default too: equal, equally hashed, same force.
+    zeros = dataclasses.replace(PAPER_ENGINE, bank_angles_deg=(0.0, 0.0, 0.0, 0.0))
+    assert zeros == PAPER_ENGINE and hash(zeros) == hash(PAPER_ENGINE)
+    assert zeros.bank_angles_deg is None
+    # A V engine keeps its banks; changing its cylinder count must restate them, and says so.
+    vee = dataclasses.replace(PAPER_ENGINE, bank_angles_deg=(30.0, -30.0, 30.0, -30.0))
+    assert vee.banks_deg == (30.0, -30.0, 30.0, -30.0)
+    with pytest.raises(ValueError, match=r"bank_angles_deg must be n_cylinders=3 .*\(or None\)"):
+        dataclasses.replace(vee, n_cylinders=3, crank_phases_deg=(0, 240, 120))

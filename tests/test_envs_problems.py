@@ -340,3 +340,74 @@ def test_a_problem_with_several_scenarios_takes_their_worst_case(env_id):
     assert reward == pytest.approx(-verdict.penalized[0], rel=1e-12)
     assert info["value"] == pytest.approx(verdict.per_scenario_value[0].max(), rel=1e-12)
     assert len(set(verdict.per_scenario_value[0])) == 3  # the scenarios differ
+
+
+class _NaNConstraint(problems.Constraint):
+    """A plugin's constraint that returns NaN: what a buggy third-party problem may do."""
+
+    names = ("broken",)
+
+    def values(self, evaluation):
+        return np.full((evaluation.peak_m.shape[0], 1), np.nan)
+
+
+def _nan_problem() -> problems.Problem:
+    paper = problems.get("paper")
+    return problems.Problem(
+        name="nan-plugin",
+        space=paper.space,
+        scenarios=paper.scenarios,
+        constraints=(_NaNConstraint(),),
+        penalty_scale=100.0,
+    )
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("vector", [False, True])
+def test_a_problem_returning_nan_is_refused_naming_it_not_a_silent_nan_reward(env_id, vector):
+    """The environments used to hand the NaN on as the reward; the optimiser runner refused it."""
+    kwargs: dict[str, Any] = {"ranges": NARROW} if env_id == RANDOMIZED else {}
+    if vector:
+        env = gym.make_vec(
+            env_id,
+            num_envs=2,
+            vectorization_mode="vector_entry_point",
+            problem=_nan_problem(),
+            **kwargs,
+        )
+    else:
+        env = gym.make(env_id, problem=_nan_problem(), disable_env_checker=True, **kwargs)
+    with pytest.raises(ValueError, match=r"problem 'nan-plugin' returned a non-finite"):
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+
+
+@pytest.mark.parametrize("vector", [False, True])
+@pytest.mark.parametrize(
+    ("make_design", "needle"),
+    [
+        (lambda x: [str(v) for v in x], r"entry \[0\] is '.*' \(type str\)"),
+        (lambda x: np.ones(x.shape, dtype=bool), "booleans"),
+        (lambda x: x + 0j, "complex"),
+    ],
+)
+def test_refine_start_designs_go_through_the_shared_check(vector, make_design, needle):
+    """reset(options={"design": ...}) used np.asarray(dtype=float): strings and bools became
+    numbers and a complex design lost its imaginary part with a ComplexWarning."""
+    env_id = "mount_env/EngineMountRefine-v0"
+    if vector:
+        env = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    else:
+        env = gym.make(env_id, disable_env_checker=True)
+    design = np.asarray(problems.get("paper").best_known.design)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=rf'options\["design"\] must be .*{needle}'):
+            env.reset(seed=0, options={"design": make_design(design)})
+
+
+@pytest.mark.parametrize("bad", ["12", ("0.9", True), (True, 2.0), (1.0, 1 + 1j), "ab"])
+def test_engine_ranges_refuse_strings_bools_and_complex(bad):
+    """EngineRanges(speed="12") used to give (1.0, 2.0) and ("0.9", True) (0.9, 1.0)."""
+    with pytest.raises(ValueError, match=r"EngineRanges\.speed must be a pair"):
+        EngineRanges(speed=bad)

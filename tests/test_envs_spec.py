@@ -12,6 +12,7 @@ import pytest
 from gymnasium.envs.registration import EnvSpec
 from test_envs import assert_same, rollout
 
+import mount_env
 from mount_env import PAPER_ENGINE, PAPER_SPACE
 from mount_env.envs import ENV_IDS, EngineRanges
 
@@ -125,3 +126,16 @@ def test_round_tripped_values_are_bit_identical():
     again = gym.make(round_trip(env.spec))
     assert hash(again.unwrapped.base_engine) == hash(ENGINE)
     np.testing.assert_array_equal(again.unwrapped.design_space.lower_array, SPACE.lower_array)
+
+
+@pytest.mark.parametrize("name", sorted(mount_env.ENGINES))
+@pytest.mark.parametrize("env_id", [i for i in ENV_IDS if i != RANDOMIZED])
+def test_every_preset_round_trips_through_the_spec_and_as_dict(env_id, name):
+    """A preset with a pressure cycle used to fail: as_dict and JSON write the cycle as a
+    mapping {"samples_pa": [...]}, which EngineSpec refused. (The randomized environment's
+    default ranges do not fit every preset's masses; its round trip is tested above.)"""
+    engine = mount_env.ENGINES[name]
+    space = mount_env.DesignSpace.paper(n_cylinders=engine.n_cylinders)
+    env = gym.make(env_id, engine=engine, design_space=space)
+    assert gym.make(round_trip(env.spec)).unwrapped.engine == engine
+    assert gym.make(env_id, engine=engine.as_dict(), design_space=space).unwrapped.engine == engine

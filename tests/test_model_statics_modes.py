@@ -11,12 +11,15 @@ from hypothesis import strategies as st
 
 from mount_env import (
     ENGINES,
+    PAPER_DESIGNS,
     PAPER_ENGINE,
     PAPER_SPACE,
     DesignSpace,
     evaluate,
     modal_energy,
+    natural_frequencies,
     peak_displacement,
+    rigid_body_modes,
     static_deflection,
     torque_roll_axis,
 )
@@ -188,3 +191,75 @@ def test_the_roll_angle_is_the_angle_to_the_roll_mode_s_rotation():
         cosine = abs(rotation[2]) / np.linalg.norm(rotation)
         assert result.angle_deg[b] == pytest.approx(np.degrees(np.arccos(cosine)), abs=1e-9)
         assert 0.0 <= result.angle_deg[b] <= 90.0
+
+
+def _one_stiff_mount(factor: float, mount: int = 0):
+    factors = [[1.0, 1.0, 1.0] for _ in range(3)]
+    factors[mount] = [factor] * 3
+    return dataclasses.replace(PAPER_ENGINE, mount_stiffness_factors=factors)
+
+
+@pytest.mark.parametrize("mount", [0, 1, 2])
+@pytest.mark.parametrize("run", sorted(PAPER_DESIGNS))
+def test_a_mount_1e9_times_stiffer_leaves_no_rigid_mode_and_a_static_equilibrium(run, mount):
+    """The rigid-mode test compared ω² with 1e-9 of the largest, so a wide stiffness spread made
+    the three soft modes (0.1-2 Hz) look rigid and the statics NaN."""
+    design = np.array(PAPER_DESIGNS[run])
+    stiffer = _one_stiff_mount(1e9, mount)
+    assert not rigid_body_modes(design, stiffer).any()
+    statics = static_deflection(design, stiffer)
+    assert statics.equilibrium is True and np.isfinite(statics.deflection_m).all()
+    # The soft modes and D approach their pinned-mount limits as 1/factor (D by about 1e-4 per
+    # decade here); the eigensolver's rounding at this spread, 2.2e-16 ω²_max/ω², is below
+    # 1e-3 of the soft ω², so the frequencies agree with a tenfold softer mount to 2e-3.
+    np.testing.assert_allclose(
+        natural_frequencies(design, stiffer)[:3],
+        natural_frequencies(design, _one_stiff_mount(1e8, mount))[:3],
+        rtol=2e-3,
+    )
+    assert peak_displacement(design, stiffer) == pytest.approx(
+        peak_displacement(design, _one_stiff_mount(1e10, mount)), rel=1e-4
+    )
+
+
+@pytest.mark.parametrize(
+    ("positions", "count"),
+    [
+        ([[0.3, 0.1, 0.1]] * 3, 3),
+        ([[0.3, 0.1, -0.1], [0.3, 0.1, 0.1], [0.3, 0.1, 0.3]], 1),
+        ([[0.3, 0.1, -0.1], [0.3, 0.1, 0.1], [0.3, 0.1, 0.1]], 1),
+    ],
+)
+@given(exponent=st.floats(0.0, 6.0), mount=st.integers(0, 2))
+@settings(max_examples=20, deadline=None)
+def test_coincident_and_collinear_mounts_stay_rigid_under_any_stiffness_spread(
+    positions, count, exponent, mount
+):
+    design = _design(PAPER_SPACE, positions)
+    engine = _one_stiff_mount(10.0**exponent, mount)
+    flags = rigid_body_modes(design, engine)
+    assert flags.sum() == count and flags[:count].all()
+    assert static_deflection(design, engine).equilibrium is False
+
+
+@given(
+    design=st.sampled_from(sorted(PAPER_DESIGNS)).map(lambda r: np.array(PAPER_DESIGNS[r]))
+    | st.integers(0, 10_000).map(PAPER_SPACE.sample),
+    exponent=st.floats(0.0, 11.0),
+    mount=st.integers(0, 2),
+)
+@settings(max_examples=60, deadline=None)
+def test_a_stiffness_spread_gives_no_rigid_mode_or_says_it_is_beyond_resolution(
+    design, exponent, mount
+):
+    """Sound layouts never get a rigid flag, whatever one mount's stiffness; a spread whose soft
+    modes the eigensolver cannot resolve is a ValueError saying so, not a wrong flag."""
+    engine = _one_stiff_mount(10.0**exponent, mount)
+    try:
+        result = evaluate(design, engine)
+    except ValueError as error:
+        assert "beyond what the model resolves" in str(error)
+        return
+    assert not result.rigid_body_modes.any()
+    assert result.static_equilibrium.all() and np.isfinite(result.static_deflection_m).all()
+    assert np.isfinite(result.roll_axis_angle_deg).all()

@@ -207,3 +207,21 @@ def test_plot_script_refuses_an_unknown_or_cycleless_engine(tmp_path, capsys):
     assert script.main(["--engine", "paper", "--out", str(tmp_path)]) == 2
     assert "has no pressure cycle" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("name", sorted(ENGINES))
+def test_every_preset_rebuilds_from_its_dict_and_its_json(name):
+    """EngineSpec(**as_dict()) is the engine, also after a trip through JSON (lists for
+    tuples, the cycle as {"samples_pa": [...]})."""
+    import json
+
+    engine = ENGINES[name]
+    assert EngineSpec(**engine.as_dict()) == engine
+    rebuilt = EngineSpec(**json.loads(json.dumps(engine.as_dict())))
+    assert rebuilt == engine and hash(rebuilt) == hash(engine)
+
+
+def test_a_pressure_cycle_mapping_with_other_keys_is_refused():
+    samples = list(ENGINES["i4-car"].pressure_cycle.samples_pa)
+    with pytest.raises(ValueError, match=r"pressure_cycle must be None or a mount_env\.Press"):
+        dataclasses.replace(ENGINES["i4-car"], pressure_cycle={"samples_pa": samples, "x": 1})

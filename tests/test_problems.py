@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 import importlib.metadata
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from strategies import hostile_arrays
 
 import mount_env
 import optimizers
@@ -408,3 +411,32 @@ def test_problem_evaluate_refuses_what_the_physics_refuses(bad, match):
     with pytest.raises(ValueError, match=match) as info:
         problems.get("paper").evaluate(bad)
     assert "problem 'paper': designs" in str(info.value)
+
+
+@settings(max_examples=60, deadline=None)
+@given(bad=hostile_arrays((22,)))
+def test_the_objective_refuses_what_evaluate_refuses(bad):
+    """problem(X) used np.asarray(X, dtype=float): it read "0.1" as 0.1, True as 1.0 and dropped
+    an imaginary part (ComplexWarning) where problem.evaluate refused all three."""
+    paper = problems.get("paper")
+    with pytest.raises(ValueError):
+        paper.evaluate(bad)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a ComplexWarning would be a silent cast
+        with pytest.raises(ValueError, match=r"problem 'paper': normalised designs X"):
+            paper(bad)
+
+
+@pytest.mark.parametrize(
+    ("make", "needle"),
+    [
+        (lambda x: np.array([str(v) for v in x]), "strings"),
+        (lambda x: np.ones(x.shape, dtype=bool), "booleans"),
+        (lambda x: x + 0j, "complex"),
+        (lambda x: np.where(np.arange(x.size) == 3, np.nan, x), r"entry \[3\] is nan"),
+    ],
+)
+def test_the_objective_names_x_and_what_is_wrong(make, needle):
+    paper = problems.get("paper")
+    with pytest.raises(ValueError, match=rf"normalised designs X .*{needle}"):
+        paper(make(np.zeros(paper.dim)))

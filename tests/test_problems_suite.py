@@ -237,3 +237,17 @@ def test_best_known_refuses_an_unknown_problem(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert "--problem 'no-such'" in err and "i4-car" in err
+
+
+@pytest.mark.parametrize("name", problems.names())
+def test_an_empty_batch_gives_empty_results_on_every_problem(name):
+    """i3-car, i4-car, i4-car-robust and v6-60 used to raise "engine must be an EngineSpec or a
+    non-empty sequence" for zero designs, where paper returned shape (0,)."""
+    problem = problems.get(name)
+    result = problem.evaluate(np.zeros((0, problem.dim)))
+    assert result.value.shape == (0,) and result.penalized.shape == (0,)
+    assert result.constraints.shape == (0, problem.n_constraints)
+    assert result.per_scenario_value.shape == (0, len(problem.scenarios))
+    out = problem(np.zeros((0, problem.dim)))
+    values = out.value if problem.constraints else out
+    assert np.shape(values) == (0,)

@@ -146,3 +146,77 @@ def test_design_space_fields_are_checked(changes, message):
 def test_sample_size_must_be_a_non_negative_integer(n):
     with pytest.raises(ValueError, match="n must be an integer >= 0"):
         PAPER_SPACE.sample(0, n)
+
+
+POSITIVE_FIELDS = [
+    f for f in SCALAR_FIELDS if EngineSpec.__dataclass_fields__[f].metadata["bound"] == "positive"
+]
+
+
+@given(
+    field=st.sampled_from(SCALAR_FIELDS),
+    exponent=st.floats(20.5, 307.0),
+    sign=st.sampled_from([1.0, -1.0]),
+)
+def test_magnitudes_beyond_the_resolved_range_are_value_errors_naming_the_field(
+    field, exponent, sign
+):
+    """bore_m=1e200 used to raise OverflowError deep in the excitation; speed_rad_s=1e153 gave a
+    wrong D. Every scalar beyond RESOLVED_MAGNITUDE is refused at construction, by name."""
+    from mount_env._checks import RESOLVED_MAGNITUDE
+
+    big = 10.0**exponent
+    assert big > RESOLVED_MAGNITUDE[1]
+    changes = {field: big}
+    if field == "crank_radius_m":
+        changes["rod_length_m"] = 2.0 * big if 2.0 * big < 1e308 else big
+    with pytest.raises(ValueError, match=rf"EngineSpec\.{field}"):
+        dataclasses.replace(PAPER_ENGINE, **changes)
+    if field in POSITIVE_FIELDS:
+        with pytest.raises(ValueError, match=rf"EngineSpec\.{field}=.*beyond what the model"):
+            dataclasses.replace(PAPER_ENGINE, **{field: 1.0 / big})
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"bore_m": 1e200}, r"EngineSpec\.bore_m=1e\+200 is beyond what the model resolves"),
+        ({"speed_rad_s": 1e153}, r"EngineSpec\.speed_rad_s=1e\+153 is beyond"),
+        ({"mass_kg": 1e-300}, r"EngineSpec\.mass_kg=1e-300 is beyond"),
+        ({"gravity_m_s2": (1e200, 0, 0)}, r"EngineSpec\.gravity_m_s2\[0\]=1e\+200 is beyond"),
+        (
+            {"inertia_kg_m2": ((1e300, 0, 0), (0, 1e300, 0), (0, 0, 1e300))},
+            r"EngineSpec\.inertia_kg_m2 eigenvalues\[0\]=.*beyond",
+        ),
+        ({"mount_stiffness_n_m": (1e300, 1e5, 1e5)}, r"mount_stiffness_n_m\[0\]=1e\+300"),
+        (
+            {"mount_stiffness_factors": ((1e300, 1, 1), (1, 1, 1), (1, 1, 1))},
+            r"mount_stiffness_factors\[0\]\[0\]=1e\+300 is beyond",
+        ),
+        ({"cylinder_z_m": (0, 0, 0, 1e30)}, r"EngineSpec\.cylinder_z_m\[3\]=1e\+30 is beyond"),
+    ],
+)
+def test_the_issue_s_overflowing_engines_are_refused_by_field(changes, needle):
+    with pytest.raises(ValueError, match=needle):
+        dataclasses.replace(PAPER_ENGINE, **changes)
+
+
+def test_replace_batch_refuses_what_the_constructor_refuses():
+    from mount_env.engine import replace_batch
+
+    speeds = np.array([170.0, 1e153])
+    with pytest.raises(ValueError, match=r"EngineSpec\.speed_rad_s=1e\+153 is beyond"):
+        replace_batch(PAPER_ENGINE, speed_rad_s=speeds)
+    stiffness = np.array([[1e300, 1e5, 1e5]])
+    with pytest.raises(ValueError, match=r"mount_stiffness_n_m\[0\]=1e\+300 is beyond"):
+        replace_batch(PAPER_ENGINE, mount_stiffness_n_m=stiffness)
+    # Zero pressure and zero damping stay allowed (only positive fields have a smallest size).
+    (engine,) = replace_batch(PAPER_ENGINE, gas_pressure_pa=np.array([0.0]))
+    assert engine == dataclasses.replace(PAPER_ENGINE, gas_pressure_pa=0.0)
+
+
+def test_a_pressure_cycle_beyond_the_resolved_range_is_refused():
+    from mount_env import PressureCycle
+
+    with pytest.raises(ValueError, match=r"PressureCycle\.samples_pa\[3\]=1e\+250 is beyond"):
+        PressureCycle(tuple(1e250 if k == 3 else 1e5 for k in range(60)))

@@ -21,6 +21,7 @@ from mount_env import (
     peak_displacement,
     rigid_body_modes,
     simulate_rk45,
+    static_deflection,
     steady_state,
 )
 
@@ -221,3 +222,47 @@ def test_every_wrong_length_names_it_and_the_expected_one(function, length):
 def test_an_engine_that_is_not_an_engine_is_still_refused_before_the_design():
     with pytest.raises(ValueError, match="engine must be an EngineSpec"):
         steady_state(DESIGN, dataclasses.asdict(PAPER_ENGINE))
+
+
+@given(exponent=st.floats(1.0, 20.0))
+def test_statics_and_d_stay_finite_up_to_the_largest_resolved_speed(exponent):
+    """static_deflection at speed 1e100 returned inf with equilibrium=True; within the
+    resolved range (EngineSpec refuses beyond 1e20 rad/s) every figure is finite and D sits at
+    the mass-controlled limit, which does not depend on the speed (force ∝ ω², inertia ∝ ω²)."""
+    fast = dataclasses.replace(PAPER_ENGINE, speed_rad_s=10.0**exponent)
+    result = evaluate(DESIGN, fast)
+    for name in ("peak_m", "static_deflection_m", "static_displacement", "natural_frequencies_hz"):
+        assert np.isfinite(getattr(result, name)).all(), name
+    if exponent >= 8.0:  # far above every natural frequency (< 1e3 rad/s): mass controlled
+        limit = peak_displacement(DESIGN, dataclasses.replace(PAPER_ENGINE, speed_rad_s=1e12))
+        assert result.peak_m[0] == pytest.approx(limit, rel=1e-6)
+
+
+def test_gravity_and_speed_at_the_resolved_edge_give_finite_statics():
+    edge = dataclasses.replace(PAPER_ENGINE, gravity_m_s2=(-1e20, 0.0, 0.0), speed_rad_s=1e20)
+    statics = static_deflection(DESIGN, edge)
+    assert statics.equilibrium is True and np.isfinite(statics.deflection_m).all()
+
+
+@pytest.mark.parametrize("factor", [1e12, 1e20])
+def test_a_stiffness_spread_beyond_resolution_is_refused_not_a_wrong_d(factor):
+    """A mount 1e20 times stiffer gave D = 0.8 µm instead of its pinned limit (~18 µm)."""
+    factors = ((factor,) * 3, (1.0,) * 3, (1.0,) * 3)
+    engine = dataclasses.replace(PAPER_ENGINE, mount_stiffness_factors=factors)
+    for call in (peak_displacement, evaluate, steady_state, static_deflection):
+        with pytest.raises(ValueError, match=r"span .* beyond what the model resolves \(at most"):
+            call(DESIGN, engine)
+
+
+def test_design_stiffness_variables_beyond_the_resolved_range_or_spread_are_refused():
+    space = PAPER_SPACE.with_stiffness(1e4, 1e6)
+    design = space.to_physical(np.zeros(space.dim))
+    assert np.isfinite(peak_displacement(design, space=space))
+    huge = design.copy()
+    huge[-1] = 1e300
+    with pytest.raises(ValueError, match=r"k_z3 \(a mount stiffness\) must be > 0 N/m and within"):
+        peak_displacement(huge, space=space)
+    spread = design.copy()
+    spread[-1] = design[-1] * 1e13
+    with pytest.raises(ValueError, match=r"design 0: the mounts' local stiffness values"):
+        peak_displacement(spread, space=space)
