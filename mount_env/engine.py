@@ -82,6 +82,10 @@ class EngineSpec:
     All quantities are SI; angles are in degrees. The block is a rigid body whose body frame sits at
     its mass centre: X along the (upright) cylinder axis, Z along the crank axis, Y completing the
     frame. At the defaults of the §9 fields this is the paper's inline engine.
+
+    Every physical magnitude must lie within :data:`mount_env._checks.RESOLVED_MAGNITUDE`
+    (1e-20 to 1e20 in SI units; 0 allowed where the field allows it): beyond it the forces,
+    statics or modes would overflow, so the field is refused by name.
     """
 
     mass_kg: float = _f(250.0, None, "positive")

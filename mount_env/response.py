@@ -9,6 +9,12 @@ Every public function takes one design (d,) or a batch (B, d), one engine or one
 and ``space=`` (the :class:`~mount_env.design.DesignSpace` whose layout the designs follow;
 default ``DesignSpace.paper(n_cylinders=engine.n_cylinders)``, which is ``PAPER_SPACE`` for the
 paper's engine).
+
+What the model resolves, and refuses beyond with a ValueError rather than an inf, a NaN or a
+quietly wrong number: engine magnitudes within ``RESOLVED_MAGNITUDE`` (1e-20 to 1e20 SI, checked
+by ``EngineSpec``), the mounts' local stiffness within a spread of :data:`STIFFNESS_SPREAD`
+(1e12), and natural frequencies whose ω² lie within :data:`RESOLVED_FREQUENCY_SHARE` (1e-13) of
+the largest, rigid-body modes apart.
 """
 
 from __future__ import annotations
@@ -838,7 +844,10 @@ def rigid_body_modes(
     """Which of the six modes (ascending frequency) are rigid-body modes, shape (..., 6).
 
     Coincident or collinear mounts leave the block free to turn about a point or a line: such
-    modes have zero stiffness, and their "frequency" is rounding noise.
+    modes have zero stiffness, and their "frequency" is rounding noise. The flags come from the
+    mount positions (:func:`_rigid_count`), so no stiffness or mass spread fakes one; a spread so
+    wide that the other modes are not resolved (ω² below :data:`RESOLVED_FREQUENCY_SHARE` of the
+    largest) is a ValueError.
     """
     batch, _, _, frequencies, _ = _modal_batch(designs, engine, space)
     if frequencies.shape[0] == 0:
