@@ -305,8 +305,9 @@ def _check_spread(k_local: np.ndarray, what: str) -> None:
         ratio = k_local.max(axis=(-1, -2)) / k_local.min(axis=(-1, -2))
     if np.any(ratio > STIFFNESS_SPREAD):
         bad = int(np.flatnonzero(ratio > STIFFNESS_SPREAD)[0])
+        where = "the engine" if what == "engine" and len(ratio) == 1 else f"{what} {bad}"
         raise ValueError(
-            f"{what} {bad}: the mounts' local stiffness values (with mount_stiffness_factors) "
+            f"{where}: the mounts' local stiffness values (with mount_stiffness_factors) "
             f"span {k_local[bad].min():.3g} to {k_local[bad].max():.3g} N/m, a ratio of "
             f"{ratio[bad]:.3g}, beyond what the model resolves (at most {STIFFNESS_SPREAD:g})"
         )
