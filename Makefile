@@ -17,10 +17,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev,extra-optimizers]"
 	touch $(STAMP)
 
-# The problem suite: every problem x every optimiser x seeds 0-4 at 20 x dim evaluations per
-# run, into results/suite/ (about 9 min on 2 cores); a rerun only rewrites the tables.
+# Rerun the committed problem suite (every problem x every optimiser x seeds 0-4 at 20 x dim
+# evaluations per run) into the git-ignored out/verify/suite/ and check it against
+# results/suite/: exactly on the versions and platform that made it, within stated statistical
+# tolerances elsewhere; exit 1 with the differences listed when it does not agree. A rerun there
+# resumes. Regenerating the committed tables is `python experiments/compare.py`.
 compare: $(STAMP)
-	$(PY) experiments/compare.py
+	$(PY) experiments/compare.py --verify results/suite
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

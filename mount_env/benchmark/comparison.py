@@ -48,6 +48,7 @@ from .report import (
 )
 from .stats import summarize, target_ladder
 from .store import atomic_write_text
+from .verify import Tolerances
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -55,6 +56,7 @@ __all__ = [
     "Budget",
     "ComparisonSettings",
     "SuiteSettings",
+    "VerifySettings",
     "load_best_known",
     "main",
     "parse_optimizer_list",
@@ -65,6 +67,7 @@ __all__ = [
     "run_suite",
     "suite_optimizers",
     "suite_problems",
+    "verify",
 ]
 
 DEFAULT_ENV = "mount_env/EngineMount-v0"
@@ -1049,7 +1052,92 @@ def _suite_optimizer_list(
     return labels
 
 
-def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSettings:
+@dataclass(frozen=True)
+class VerifySettings:
+    """``--verify``: rerun the comparison committed in ``committed`` into ``out``, then check."""
+
+    committed: Path
+    out: Path
+    execution: Mapping[str, Any]
+    """The execution flags (workers, scheduler, fresh, progress, timeouts) of the rerun."""
+
+
+VERIFY_OUT = Path("out/verify")
+"""Where ``--verify DIR`` reruns by default: ``out/verify/<name of DIR>`` (git-ignored)."""
+
+
+def _verify_settings(args: argparse.Namespace, execution: Mapping[str, Any]) -> VerifySettings:
+    """The checked ``--verify`` settings: the committed folder's own settings choose what runs,
+    so no flag that chooses it may be given, and the rerun never writes into that folder."""
+    chosen = {
+        "--optimizers": args.optimizers,
+        "--budget": args.budget,
+        "--budget-per-dim": args.budget_per_dim,
+        "--seeds": args.seeds,
+        "--problems": args.problems,
+        "--env": args.env,
+        "--problem": args.problem,
+        "--out": args.out,
+    }
+    given = [flag for flag, value in chosen.items() if value is not None]
+    if given:
+        raise ValueError(
+            f"--verify {args.verify} reruns with the settings its results.md states; drop "
+            + ", ".join(given)
+        )
+    committed = Path(args.verify)
+    if not committed.is_dir():
+        raise ValueError(f"--verify {committed}: not a folder")
+    out = VERIFY_OUT / committed.resolve().name if args.verify_out is None else args.verify_out
+    inside = out.resolve()
+    if inside == committed.resolve() or committed.resolve() in inside.parents:
+        raise ValueError(
+            f"--verify-out {out} is inside the committed folder {committed}; the rerun must not "
+            "write into it"
+        )
+    return VerifySettings(committed=committed, out=out, execution=dict(execution))
+
+
+def verify(settings: VerifySettings) -> tuple[bool, str]:
+    """Rerun the committed comparison, then check it: (whether every check agrees, report).
+
+    The report is also written to ``OUT/verify.md``.
+    """
+    from . import provenance
+    from . import verify as checks_lib
+
+    committed = checks_lib.read_committed(settings.committed)
+    rerun = parse_args([*committed.argv(), "--out", str(settings.out)])
+    rerun = dataclasses.replace(rerun, **settings.execution)
+    if isinstance(rerun, SuiteSettings):
+        run_suite(rerun)
+    else:
+        run(rerun)
+    ours = checks_lib.read_table((settings.committed / "results.csv").read_text(encoding="utf-8"))
+    theirs = checks_lib.read_table((settings.out / "results.csv").read_text(encoding="utf-8"))
+    here = {"versions": provenance.package_versions(), "platform": provenance.platform_info()}
+    why = checks_lib.exact_mode(checks_lib.read_provenance(settings.committed), here)
+    if why:
+        ranked = checks_lib.mean_ranks(ours)
+        tables = {t for t, _ in ours}
+        cd = None
+        if committed.suite and len(ranked) >= 2 and len(tables) >= 2:
+            from .suite_stats import nemenyi_critical_difference
+
+            cd = nemenyi_critical_difference(len(ranked), len(tables))
+        found = checks_lib.check_tolerance(ours, theirs, critical_difference=cd)
+    else:
+        found = checks_lib.check_exact(ours, theirs)
+    text = checks_lib.render(
+        found, committed=settings.committed, rerun=settings.out, why_not_exact=why
+    )
+    atomic_write_text(settings.out / "verify.md", text)
+    return all(c.ok for c in found), text
+
+
+def parse_args(
+    argv: list[str] | None = None,
+) -> ComparisonSettings | SuiteSettings | VerifySettings:
     """The checked settings: a :class:`SuiteSettings` unless ``--env`` or ``--problem`` names
     one target (then a :class:`ComparisonSettings`)."""
     parser = argparse.ArgumentParser(
@@ -1081,7 +1169,7 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
         f"(default {DEFAULT_BUDGET_PER_DIM} for the suite); excludes --budget",
     )
     parser.add_argument(
-        "--seeds", type=int, default=5, help="runs per optimiser, seeds 0..N-1 (default 5)"
+        "--seeds", type=int, default=None, help="runs per optimiser, seeds 0..N-1 (default 5)"
     )
     target = parser.add_mutually_exclusive_group()
     target.add_argument(
@@ -1110,12 +1198,39 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
         help="folder for runs.jsonl, results.md/.csv, timings.md/.csv and the plots (default "
         f"{DEFAULT_SUITE_OUT} for the suite, {DEFAULT_OUT} with --env or --problem)",
     )
+    verify = parser.add_argument_group(
+        "verification",
+        "--verify DIR reruns the comparison committed in DIR with the settings its results.md "
+        "states, into --verify-out, and checks the rerun table by table: exit 0 when it agrees, "
+        "1 with the differences listed. Where DIR's provenance gives the versions and platform "
+        "found here every number must be equal; otherwise (or with no provenance) "
+        + "; ".join(Tolerances().describe())
+        + ".",
+    )
+    verify.add_argument(
+        "--verify",
+        type=out_path,
+        metavar="DIR",
+        help="a committed compare.py result (e.g. results/suite or results/compare) to rerun "
+        "and check; it is only read. Excludes the flags that choose what to run",
+    )
+    verify.add_argument(
+        "--verify-out",
+        type=out_path,
+        metavar="DIR",
+        help="where the rerun writes its store and tables (default out/verify/<name of DIR>, "
+        "git-ignored); a rerun there resumes",
+    )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
+    execution = execution_settings(args)
+    if args.verify is not None:
+        return _verify_settings(args, execution)
+    if args.verify_out is not None:
+        raise ValueError(f"--verify-out ({args.verify_out}) needs --verify DIR")
     suite = args.env is None and args.problem is None
     budget = _budget(args, suite)
-    seeds = positive_flag("--seeds", args.seeds)
-    execution = execution_settings(args)
+    seeds = positive_flag("--seeds", 5 if args.seeds is None else args.seeds)
     if suite:
         names = suite_problems() if args.problems is None else _problem_list(args.problems)
         settings = SuiteSettings(
@@ -1148,6 +1263,10 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
 def main(argv: list[str] | None = None) -> int:
     try:
         settings = parse_args(argv)
+        if isinstance(settings, VerifySettings):
+            agrees, text = verify(settings)
+            print(text, end="")
+            return 0 if agrees else 1
         if isinstance(settings, SuiteSettings):
             result = run_suite(settings)
             print(result["table"], end="")

@@ -35,6 +35,15 @@ def _p_value(value: float | None) -> str:
     return f"{value:.2g}" if value >= 1e-3 else f"{value:.1e}"
 
 
+def _cell(value: Any) -> Any:
+    """A CSV cell: "" for None, the runs' values space-separated (``repr``: exact round trip)."""
+    if value is None:
+        return ""
+    if isinstance(value, tuple):
+        return " ".join(repr(float(v)) for v in value)
+    return value
+
+
 def markdown_table(
     rows: Sequence[SummaryRow],
     target_value: float | None,
@@ -103,7 +112,7 @@ def write_csv(
     writer = csv.DictWriter(buffer, fieldnames=[*fields, *extra], lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        values = {k: ("" if v is None else v) for k, v in row.as_dict().items() if k in fields}
+        values = {k: _cell(v) for k, v in row.as_dict().items() if k in fields}
         writer.writerow({**values, **extra})
     atomic_write_text(path, buffer.getvalue())
 
@@ -130,7 +139,7 @@ def write_grouped_csv(
     writer.writeheader()
     for extra, rows in groups:
         for row in rows:
-            values = {k: ("" if v is None else v) for k, v in row.as_dict().items() if k in fields}
+            values = {k: _cell(v) for k, v in row.as_dict().items() if k in fields}
             writer.writerow({**values, **extra})
     atomic_write_text(path, buffer.getvalue())
 

@@ -64,6 +64,9 @@ class SummaryRow:
     feasible_rate: float = 1.0
     """Share of runs that found a feasible design (their best value is the best feasible one;
     a run without one counts as +inf in the medians and ranks)."""
+    run_values: tuple[float, ...] = ()
+    """Each run's best feasible value (+inf without one), in seed order: what a verifier on
+    another machine needs to test its rerun against these runs, not only their quartiles."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -81,6 +84,12 @@ def _percentile(values: np.ndarray, q: float) -> float:
     with np.errstate(invalid="ignore"):
         result = float(np.percentile(values, q))
     return math.inf if math.isnan(result) and np.isinf(values).any() else result
+
+
+def _seed(runs: Sequence[Mapping[str, Any]], item: tuple[int, float]) -> tuple[int, int]:
+    """Sort key of a run's value: its seed, then its position (records without a seed)."""
+    seed = runs[item[0]].get("seed")
+    return (seed if isinstance(seed, int) else item[0], item[0])
 
 
 def summarize(records: Sequence[Mapping[str, Any]], target_value: float) -> list[SummaryRow]:
@@ -125,6 +134,9 @@ def summarize(records: Sequence[Mapping[str, Any]], target_value: float) -> list
                 median_wall_time_s=float(np.median([r["wall_time_s"] for r in runs])),
                 p_value_vs_best=p_value,
                 feasible_rate=float(np.mean(np.isfinite(values))),
+                run_values=tuple(
+                    float(v) for _, v in sorted(enumerate(values), key=lambda iv: _seed(runs, iv))
+                ),
             )
         )
     return rows
