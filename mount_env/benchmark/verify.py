@@ -321,7 +321,9 @@ def check_exact(
     for key in [k for k in committed if k in rerun]:
         a, b = committed[key], rerun[key]
         differ = [
-            name for name in sorted(set(a) | set(b)) if name in a and not _same(a[name], b.get(name))
+            name
+            for name in sorted(set(a) | set(b))
+            if name in a and not _same(a[name], b.get(name))
         ]
         if not differ:
             checks.append(Check(key[0], f"{key[1]}: every cell equal", "", "", True))
