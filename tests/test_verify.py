@@ -321,3 +321,42 @@ def test_the_help_states_every_tolerance():
 
     for line in v.Tolerances().describe():
         assert flat(line) in flat(out)
+
+
+# --- best_known.py --verify: the stored designs re-evaluated ---------------------------------
+
+
+def test_check_best_known_catches_a_moved_value_and_an_infeasible_design():
+    entries = {"a": {"value": 10.0, "design": [0.0]}, "env": {"D_um": 90.0, "design": [1.0]}}
+    ok = v.check_best_known(entries, lambda key, x: (entries[key].get("value", 90.0), True))
+    assert len(ok) == 4 and not _failed(ok)
+    rtol = v.BEST_KNOWN_RTOL
+    moved = v.check_best_known(entries, lambda key, x: (10.0 * (1 + 10 * rtol), True))
+    assert {(c.table, c.check.split()[0]) for c in _failed(moved)} == {
+        ("a", "value"),
+        ("env", "value"),
+    }
+    infeasible = v.check_best_known({"a": entries["a"]}, lambda key, x: (10.0, False))
+    [bad] = _failed(infeasible)
+    assert bad.check == "design feasible" and bad.rerun == "infeasible"
+
+
+def test_best_known_verify_re_evaluates_the_stored_designs(tmp_path):
+    from mount_env.benchmark import best_known
+
+    stored = json.loads((ROOT / "results" / "best_known.json").read_text(encoding="utf-8"))
+    path = tmp_path / "best_known.json"
+    entries = {k: stored[k] for k in ("i4-car", "mount_env/EngineMount-v0")}
+    path.write_text(json.dumps(entries), encoding="utf-8")
+    code = best_known.main(["--verify", "--out", str(path)])
+    assert code == 0
+    entries["i4-car"] = {**entries["i4-car"], "value": entries["i4-car"]["value"] * (1 + 1e-7)}
+    path.write_text(json.dumps(entries), encoding="utf-8")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = best_known.main(["--verify", "--out", str(path)])
+    assert code == 1 and "i4-car: value within" in out.getvalue()
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert best_known.main(["--verify", "--out", str(path), "--problem", "i4-car"]) == 2
+    assert "drop --problem" in err.getvalue()

@@ -47,6 +47,7 @@ from .jobs import (
     script_main,
 )
 from .store import atomic_write_text
+from .verify import BEST_KNOWN_RTOL, check_best_known, render
 
 __all__ = [
     "BUDGETS",
@@ -379,7 +380,50 @@ def _targets(env: str | None, names: list[str], budget: int | None) -> tuple[Tar
     return tuple(dict.fromkeys(targets))  # each once, in order
 
 
-def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
+@dataclass(frozen=True)
+class VerifyBestKnown:
+    """``--verify``: re-evaluate the stored designs of ``path``; no search."""
+
+    path: Path
+
+
+def _evaluate_entry(key: str, design: np.ndarray) -> tuple[float, bool]:
+    """(value, feasible) of a stored design: a problem's entry by its problem, an environment's
+    entry by the problem it is (``paper`` for EngineMount-v0)."""
+    from mount_env import problems
+
+    name = ENV_PROBLEMS.get(key, key)
+    problem = problems.get(name)
+    if design.shape != (problem.dim,):
+        raise ValueError(
+            f"entry {key!r} has a design of shape {design.shape}, problem {name!r} has "
+            f"{problem.dim} variables"
+        )
+    ev = problem.evaluate(design)
+    return float(ev.value[0]), bool(ev.feasible[0])
+
+
+def verify(settings: VerifyBestKnown) -> tuple[bool, str]:
+    """Every stored best-known design re-evaluated and checked: (all agree, the report)."""
+    path = settings.path
+    if not path.is_file():
+        raise ValueError(f"--out {path}: no best-known file to verify")
+    entries = read_best_known(path)
+    checks = check_best_known(entries, _evaluate_entry)
+    text = render(
+        checks,
+        committed=path,
+        rerun=None,
+        preamble=[
+            "Each stored design re-evaluated here (no search is rerun): its value must be "
+            f"within {BEST_KNOWN_RTOL:g} relative of the stored one (only the order of "
+            "floating-point sums may differ) and the design feasible."
+        ],
+    )
+    return all(c.ok for c in checks), text
+
+
+def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestKnown:
     parser = argparse.ArgumentParser(
         prog="experiments/best_known.py",
         description="Long multi-start IPOP-CMA-ES searches for the best known value of every "
@@ -408,7 +452,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
     parser.add_argument(
         "--starts",
         type=int,
-        default=DEFAULT_STARTS,
+        default=None,
         help=f"independent seeded starts (default {DEFAULT_STARTS})",
     )
     parser.add_argument(
@@ -424,11 +468,33 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
         help=f"after the search, write problems/{REPORT_NAME} beside --out: per problem its "
         "value, feasibility, rigid-body modes and variables at bounds",
     )
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="run no search: re-evaluate every stored design of --out and check that its value "
+        f"is within {BEST_KNOWN_RTOL:g} relative of the stored one and that it is feasible "
+        "(exit 0 when all are, 1 with the differences listed); excludes --env, --problem, "
+        "--budget, --starts and --report",
+    )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     execution = execution_settings(args)
+    if args.verify:
+        chosen = {
+            "--env": args.env,
+            "--problem": args.problem or None,
+            "--budget": args.budget,
+            "--starts": args.starts,
+            "--report": args.report or None,
+        }
+        given = [flag for flag, value in chosen.items() if value is not None]
+        if given:
+            raise ValueError(
+                f"--verify re-evaluates the stored designs only; drop {', '.join(given)}"
+            )
+        return VerifyBestKnown(Path(args.out))
     budget = None if args.budget is None else positive_flag("--budget", args.budget)
-    starts = positive_flag("--starts", args.starts)
+    starts = positive_flag("--starts", DEFAULT_STARTS if args.starts is None else args.starts)
     return BestKnownSettings(
         targets=_targets(args.env, list(args.problem), budget),
         starts=starts,
@@ -439,4 +505,13 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return script_main(parse_args, run, lambda lines: "\n".join(lines) + "\n", argv)
+    try:
+        settings = parse_args(argv)
+        if isinstance(settings, VerifyBestKnown):
+            agrees, text = verify(settings)
+            print(text, end="")
+            return 0 if agrees else 1
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return script_main(lambda _: settings, run, lambda lines: "\n".join(lines) + "\n", argv)

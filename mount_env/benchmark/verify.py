@@ -18,7 +18,7 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,9 +29,11 @@ from scipy.stats import fisher_exact, rankdata
 from . import provenance as provenance_lib
 
 __all__ = [
+    "BEST_KNOWN_RTOL",
     "Check",
     "CommittedComparison",
     "Tolerances",
+    "check_best_known",
     "check_exact",
     "check_tolerance",
     "exact_mode",
@@ -470,18 +472,58 @@ def check_tolerance(
     return checks
 
 
+BEST_KNOWN_RTOL = 1e-9
+"""A stored best-known value against its design re-evaluated: one evaluation of a fixed design,
+where only the order of floating-point sums differs (one design or a batch, BLAS, CPU), which
+moves it by about 1e-15 relative; 1e-9 keeps a wide margin and still catches any change of the
+model or of the problem's definition."""
+
+
+def check_best_known(
+    entries: Mapping[str, Mapping[str, Any]],
+    evaluate: Callable[[str, np.ndarray], tuple[float, bool]],
+    rtol: float = BEST_KNOWN_RTOL,
+) -> list[Check]:
+    """Each entry's design re-evaluated (``evaluate(key, design)`` → (value, feasible)): its
+    value within ``rtol`` relative of the stored one (``value``, or ``D_um`` of an environment)
+    and the design feasible."""
+    checks = []
+    for key, entry in entries.items():
+        stored = entry.get("value", entry.get("D_um"))
+        value, feasible = evaluate(key, np.asarray(entry["design"], dtype=float))
+        ok = stored is not None and math.isclose(float(stored), value, rel_tol=rtol)
+        checks.append(Check(key, f"value within {rtol:g} relative", _fmt(stored), _fmt(value), ok))
+        checks.append(
+            Check(
+                key,
+                "design feasible",
+                "feasible",
+                "feasible" if feasible else "infeasible",
+                bool(feasible),
+            )
+        )
+    return checks
+
+
 def render(
     checks: Sequence[Check],
     *,
     committed: Path,
-    rerun: Path,
-    why_not_exact: Sequence[str],
+    rerun: Path | None,
+    why_not_exact: Sequence[str] = (),
     tolerances: Tolerances = Tolerances(),
+    preamble: Sequence[str] | None = None,
 ) -> str:
-    """The verdict as Markdown: mode, tolerances, the table of checks, then the differences."""
+    """The verdict as Markdown: mode, tolerances, the table of checks, then the differences.
+
+    ``preamble`` replaces the mode and tolerance lines (a check that has one mode only).
+    """
     exact = not why_not_exact
-    lines = [f"# Verification of `{committed}` against a rerun in `{rerun}`", ""]
-    if exact:
+    against = "" if rerun is None else f" against a rerun in `{rerun}`"
+    lines = [f"# Verification of `{committed}`{against}", ""]
+    if preamble is not None:
+        lines += [*preamble, ""]
+    elif exact:
         lines += [
             "Mode: **exact** (the committed versions and platform are those here): every number "
             "must be equal.",
