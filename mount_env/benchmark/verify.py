@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import fisher_exact, rankdata
+from scipy.stats import fisher_exact, mannwhitneyu, rankdata
 
 from . import provenance as provenance_lib
 
@@ -354,8 +354,6 @@ def rank_sum_p(a: Sequence[float], b: Sequence[float], max_exact: int = 200_000)
         splits = np.array(list(itertools.combinations(range(total), n)))
         sums = np.abs(ranks[splits].sum(axis=1) - expected)
         return float(np.mean(sums >= observed - 1e-9))
-    from scipy.stats import mannwhitneyu
-
     return float(mannwhitneyu(x, y, alternative="two-sided").pvalue)
 
 
