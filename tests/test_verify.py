@@ -360,3 +360,40 @@ def test_best_known_verify_re_evaluates_the_stored_designs(tmp_path):
     with contextlib.redirect_stderr(err):
         assert best_known.main(["--verify", "--out", str(path), "--problem", "i4-car"]) == 2
     assert "drop --problem" in err.getvalue()
+
+
+# --- amortized.py --verify: the committed designs and policies re-evaluated ------------------
+
+
+@pytest.mark.timeout(900)
+def test_amortized_verify_re_evaluates_designs_and_policies_and_catches_a_changed_value(tmp_path):
+    import shutil
+
+    from mount_env.benchmark import amortized
+
+    folder = tmp_path / "amortized"
+    shutil.copytree(ROOT / "results" / "amortized", folder)
+    results = json.loads((folder / "results.json").read_text(encoding="utf-8"))
+    engine = results["engines"][3]
+    sac = engine["policies"]["sac"]
+    sac["value"] *= 1 + 10 * amortized.POLICY_RTOL  # the committed table claims another value
+    (folder / "results.json").write_text(json.dumps(results), encoding="utf-8")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = amortized.main(["--verify", "--out", str(folder)])
+    text = out.getvalue()
+    assert code == 1, text
+    differ = [line for line in text.splitlines() if line.endswith("| DIFFERS |")]
+    assert len(differ) == 1 and engine["problem"] in differ[0] and "sac policy" in differ[0]
+    assert text.count("| agrees |") == len(results["engines"]) * 3 - 1  # designs, ppo, sac
+    assert (folder / "results.json").read_text(encoding="utf-8") == json.dumps(results)
+
+
+def test_amortized_verify_takes_only_out(tmp_path):
+    from mount_env.benchmark import amortized
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert amortized.main(["--verify", "--budgets", "3"]) == 2
+        assert amortized.main(["--verify", "--out", str(tmp_path)]) == 2
+    assert "drop --budgets 3" in err.getvalue() and "no results.json" in err.getvalue()

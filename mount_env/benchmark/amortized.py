@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -819,5 +820,126 @@ def parse_args(argv: list[str] | None = None) -> AmortizedSettings:
     )
 
 
+POLICY_RTOL = 1e-4
+"""A committed policy's design re-predicted here: its value within this relative tolerance of the
+stored one. The network computes in float32, whose last bits may differ between CPUs and torch
+builds; 1e-4 of the value is far below the gaps the tables report (percent and more)."""
+
+
+def _settings_of(folder: Path, results: Mapping[str, Any]) -> AmortizedSettings:
+    """The settings that decide the held-out engines of a committed ``results.json``."""
+    stored = results["settings"]
+    ranges = EngineRanges(**{name: tuple(v) for name, v in stored["ranges"].items()})
+    return AmortizedSettings(
+        problems=tuple(stored["problems"]),
+        ranges=ranges,
+        test_seeds=tuple(stored["test_seeds"]),
+        out=folder,
+        progress=False,
+    )
+
+
+def verify(folder: Path) -> tuple[bool, str]:
+    """Re-evaluate a committed amortised result: no training, no baseline run.
+
+    Every stored design on its held-out engine (value within ``BEST_KNOWN_RTOL`` relative,
+    feasibility equal), and each committed policy's design re-predicted on each held-out engine
+    (value within :data:`POLICY_RTOL` relative of the stored one). (all agree, the report).
+    """
+    import json
+
+    from ._policy_experiments import _model_class, _quiet_torch
+    from .verify import BEST_KNOWN_RTOL, Check, render
+
+    path = Path(folder) / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--out {folder}: no results.json to verify")
+    results = json.loads(path.read_text(encoding="utf-8"))
+    settings = _settings_of(Path(folder), results)
+    env = _make_env(settings)
+    try:
+        engines = {seed: held_out(settings, seed, env) for seed in settings.test_seeds}
+    finally:
+        env.close()
+    designs = results["designs"]
+    checks: list[Check] = []
+    for seed, engine in engines.items():
+        mine = [d for d in designs if d["engine_seed"] == seed]
+        worst, flipped = 0.0, 0
+        for entry in mine:
+            again = evaluate_design(engine.problem, np.asarray(entry["design"], dtype=float))
+            worst = max(worst, abs(again["value"] / entry["value"] - 1.0))
+            flipped += again["feasible"] != entry["feasible"]
+        checks.append(
+            Check(
+                engine.problem.name,
+                f"{len(mine)} stored designs: values within {BEST_KNOWN_RTOL:g} relative, "
+                "feasibility equal",
+                f"{len(mine)} designs",
+                f"worst relative difference {worst:.2g}, {flipped} feasibility changed",
+                bool(mine) and worst <= BEST_KNOWN_RTOL and flipped == 0,
+            )
+        )
+    for algorithm in settings.algorithms:
+        zip_path = Path(folder) / "policies" / f"{algorithm}.zip"
+        if not zip_path.is_file():
+            checks.append(Check(algorithm, "committed policy", str(zip_path), "missing", False))
+            continue
+        with _quiet_torch():
+            model = _model_class(algorithm).load(zip_path, device="cpu")
+        for row in results["engines"]:
+            cell = row["policies"][algorithm]
+            engine = engines[row["engine_seed"]]
+            with _quiet_torch():
+                action, _ = model.predict(engine.observation, deterministic=True)
+            again = evaluate_design(engine.problem, engine.design_of(np.asarray(action)))
+            ok = math.isclose(again["value"], cell["value"], rel_tol=POLICY_RTOL) and (
+                again["feasible"] == cell["feasible"]
+            )
+            checks.append(
+                Check(
+                    engine.problem.name,
+                    f"{algorithm} policy's design: value within {POLICY_RTOL:g} relative",
+                    f"{cell['value']!r}{'' if cell['feasible'] else ' (infeasible)'}",
+                    f"{again['value']!r}{'' if again['feasible'] else ' (infeasible)'}",
+                    ok,
+                )
+            )
+    text = render(
+        checks,
+        committed=Path(folder),
+        rerun=None,
+        preamble=[
+            "No training and no baseline run: each stored design re-evaluated on its held-out "
+            f"engine (values within {BEST_KNOWN_RTOL:g} relative, feasibility equal), and each "
+            f"committed policy's design re-predicted (value within {POLICY_RTOL:g} relative)."
+        ],
+    )
+    return all(c.ok for c in checks), text
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--verify" in args:
+        return _verify_main(args)
     return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)
+
+
+def _verify_main(args: list[str]) -> int:
+    """``--verify [--out DIR]``: only these flags; exit 0 agrees, 1 differs, 2 bad input."""
+    rest = [a for a in args if a != "--verify"]
+    folder = AmortizedSettings().out
+    if rest[:1] == ["--out"] and len(rest) == 2:
+        folder, rest = Path(rest[1]), []
+    try:
+        if rest:
+            raise ValueError(
+                "--verify reads every setting from OUT/results.json and takes only --out DIR; "
+                f"drop {' '.join(rest)}"
+            )
+        agrees, text = verify(folder)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    return 0 if agrees else 1
