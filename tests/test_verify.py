@@ -397,3 +397,24 @@ def test_amortized_verify_takes_only_out(tmp_path):
         assert amortized.main(["--verify", "--budgets", "3"]) == 2
         assert amortized.main(["--verify", "--out", str(tmp_path)]) == 2
     assert "drop --budgets 3" in err.getvalue() and "no results.json" in err.getvalue()
+
+
+@pytest.mark.timeout(900)
+def test_refinement_verify_reruns_the_policy_and_catches_a_changed_design_value(tmp_path):
+    import shutil
+
+    from mount_env.benchmark import refinement
+
+    folder = tmp_path / "refinement"
+    shutil.copytree(ROOT / "results" / "refinement", folder)
+    results = json.loads((folder / "results.json").read_text(encoding="utf-8"))
+    results["designs"][5]["value"] *= 1 + 1e-6  # a stored design that no longer gives its value
+    (folder / "results.json").write_text(json.dumps(results), encoding="utf-8")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = refinement.main(["--verify", "--out", str(folder)])
+    text = out.getvalue()
+    assert code == 1, text
+    [differ] = [line for line in text.splitlines() if line.endswith("| DIFFERS |")]
+    assert "stored designs" in differ
+    assert text.count("| agrees |") == 2 * len(results["starts"])  # final and best visited

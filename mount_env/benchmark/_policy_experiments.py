@@ -904,3 +904,29 @@ def baseline_fields(
         }
     )
     return {"key": baseline_record_key(fields), **fields}
+
+
+# --- --verify of a committed result ---------------------------------------------------------------
+
+
+def verify_main(
+    args: Sequence[str], default_out: Path, verify: Callable[[Path], tuple[bool, str]]
+) -> int:
+    """``--verify [--out DIR]`` of a policy experiment: only these flags (the settings come from
+    ``DIR/results.json``); exit 0 when every check agrees, 1 when one differs, 2 on bad input."""
+    rest = [a for a in args if a != "--verify"]
+    folder = Path(default_out)
+    if rest[:1] == ["--out"] and len(rest) == 2:
+        folder, rest = Path(rest[1]), []
+    try:
+        if rest:
+            raise ValueError(
+                "--verify reads every setting from OUT/results.json and takes only --out DIR; "
+                f"drop {' '.join(rest)}"
+            )
+        agrees, text = verify(folder)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    return 0 if agrees else 1

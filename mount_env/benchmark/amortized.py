@@ -88,6 +88,7 @@ from ._policy_experiments import (
     training_identity,
     training_time_text,
     value_cell,
+    verify_main,
     write_results,
 )
 from ._policy_experiments import train_policies as shared_train_policies
@@ -921,25 +922,5 @@ def verify(folder: Path) -> tuple[bool, str]:
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if "--verify" in args:
-        return _verify_main(args)
+        return verify_main(args, AmortizedSettings().out, verify)
     return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)
-
-
-def _verify_main(args: list[str]) -> int:
-    """``--verify [--out DIR]``: only these flags; exit 0 agrees, 1 differs, 2 bad input."""
-    rest = [a for a in args if a != "--verify"]
-    folder = AmortizedSettings().out
-    if rest[:1] == ["--out"] and len(rest) == 2:
-        folder, rest = Path(rest[1]), []
-    try:
-        if rest:
-            raise ValueError(
-                "--verify reads every setting from OUT/results.json and takes only --out DIR; "
-                f"drop {' '.join(rest)}"
-            )
-        agrees, text = verify(folder)
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print(text, end="")
-    return 0 if agrees else 1

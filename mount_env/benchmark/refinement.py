@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -73,6 +74,7 @@ from ._policy_experiments import (
     training_identity,
     training_time_text,
     value_cell,
+    verify_main,
     write_results,
 )
 from ._policy_experiments import train_policies as shared_train_policies
@@ -657,5 +659,100 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
     )
 
 
+POLICY_RTOL = 1e-4
+"""A committed policy's rollout re-run here: the values of its final and best visited designs
+within this relative tolerance of the stored ones. The network computes in float32, whose last
+bits may differ between CPUs and torch builds, over K steps; 1e-4 of the value is far below the
+gaps the tables report."""
+
+
+def verify(folder: Path) -> tuple[bool, str]:
+    """Re-evaluate a committed refinement result: no training, no baseline run.
+
+    Every stored design on the problem (value within ``BEST_KNOWN_RTOL`` relative, feasibility
+    equal), and each committed policy's rollout from each held-out start (final and best visited
+    values within :data:`POLICY_RTOL` relative). (all agree, the report).
+    """
+    import json
+
+    from .. import problems as registry
+    from ._policy_experiments import _model_class, _quiet_torch
+    from .verify import BEST_KNOWN_RTOL, Check, render
+
+    path = Path(folder) / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--out {folder}: no results.json to verify")
+    results = json.loads(path.read_text(encoding="utf-8"))
+    stored = results["settings"]
+    settings = RefinementSettings(
+        problem=stored["problem"],
+        steps=int(stored["steps"]),
+        max_step=float(stored["max_step"]),
+        test_seeds=tuple(stored["test_seeds"]),
+        out=Path(folder),
+        progress=False,
+    )
+    problem = registry.get(settings.problem)
+    checks: list[Check] = []
+    worst, flipped = 0.0, 0
+    for entry in results["designs"]:
+        again = evaluate_design(problem, np.asarray(entry["design"], dtype=float))
+        worst = max(worst, abs(again["value"] / entry["value"] - 1.0))
+        flipped += again["feasible"] != entry["feasible"]
+    n = len(results["designs"])
+    checks.append(
+        Check(
+            settings.problem,
+            f"{n} stored designs: values within {BEST_KNOWN_RTOL:g} relative, feasibility equal",
+            f"{n} designs",
+            f"worst relative difference {worst:.2g}, {flipped} feasibility changed",
+            n > 0 and worst <= BEST_KNOWN_RTOL and flipped == 0,
+        )
+    )
+    env = _make_env(settings)
+    try:
+        for algorithm in stored["algorithms"]:
+            zip_path = Path(folder) / "policies" / f"{algorithm}.zip"
+            if not zip_path.is_file():
+                checks.append(Check(algorithm, "committed policy", str(zip_path), "missing", False))
+                continue
+            with _quiet_torch():
+                model = _model_class(algorithm).load(zip_path, device="cpu")
+            policy = TrainedPolicy(algorithm, model, 0, 0.0, 0.0, True, zip_path)
+            for row in results["starts"]:
+                outcome = rollout(settings, policy, row["start_seed"], env)
+                for which in ("final", "best_visited"):
+                    cell, again = row["policies"][algorithm][which], outcome[which]
+                    ok = math.isclose(again["value"], cell["value"], rel_tol=POLICY_RTOL) and (
+                        again["feasible"] == cell["feasible"]
+                    )
+                    checks.append(
+                        Check(
+                            f"start {row['start_seed']}",
+                            f"{algorithm} {which.replace('_', ' ')}: value within "
+                            f"{POLICY_RTOL:g} relative",
+                            f"{cell['value']!r}{'' if cell['feasible'] else ' (infeasible)'}",
+                            f"{again['value']!r}{'' if again['feasible'] else ' (infeasible)'}",
+                            ok,
+                        )
+                    )
+    finally:
+        env.close()
+    text = render(
+        checks,
+        committed=Path(folder),
+        rerun=None,
+        preamble=[
+            "No training and no baseline run: each stored design re-evaluated (values within "
+            f"{BEST_KNOWN_RTOL:g} relative, feasibility equal), and each committed policy's "
+            f"rollout re-run from each start (values within {POLICY_RTOL:g} relative)."
+        ],
+    )
+    return all(c.ok for c in checks), text
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--verify" in args:
+        return verify_main(args, RefinementSettings().out, verify)
     return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)
