@@ -418,3 +418,61 @@ def test_refinement_verify_reruns_the_policy_and_catches_a_changed_design_value(
     [differ] = [line for line in text.splitlines() if line.endswith("| DIFFERS |")]
     assert "stored designs" in differ
     assert text.count("| agrees |") == 2 * len(results["starts"])  # final and best visited
+
+
+# --- reproduce_paper.py --verify: paper.md line by line, or Table 4 and the repeated runs ------
+
+PAPER_MD = (ROOT / "results" / "paper" / "paper.md").read_text(encoding="utf-8")
+
+
+def _replace_d_row(md: str, section: str, values: list[float]) -> str:
+    """``md`` with the D row of section ``section`` (e.g. "5.") set to ``values``."""
+    lines, inside = md.splitlines(), False
+    for i, line in enumerate(lines):
+        if line.startswith("## "):
+            inside = line[3:].startswith(section)
+        elif inside and line.startswith("| **D"):
+            label = line.split("|")[1]
+            lines[i] = "|" + label + "|" + "|".join(f" **{x:.2f}** " for x in values) + "|"
+    return "\n".join(lines)
+
+
+def test_check_paper_agrees_with_itself_and_catches_shifted_runs_and_a_moved_table4_value():
+    assert not _failed(v.check_paper(PAPER_MD, PAPER_MD))
+    [d_row] = [r for r in v.section_rows(PAPER_MD, "5.") if r[0].startswith("**D")]
+    runs = [float(c.strip("*")) for c in d_row[1:]]
+    assert len(runs) == 5
+    worse = _replace_d_row(PAPER_MD, "5.", [r + 50.0 for r in runs])  # every run worse
+    [bad] = _failed(v.check_paper(PAPER_MD, worse))
+    assert bad.table == "section 5 (repeated runs)" and "rank-sum" in bad.check
+    mixed = _replace_d_row(PAPER_MD, "5.", [runs[0] + 50.0, *runs[1:]])  # one run moved
+    assert not _failed(v.check_paper(PAPER_MD, mixed))
+    moved = PAPER_MD.replace("| paper-run-2 | 92.22 |", "| paper-run-2 | 92.25 |")
+    assert moved != PAPER_MD
+    [bad] = _failed(v.check_paper(PAPER_MD, moved))
+    assert bad.check.startswith("paper-run-2")
+    rounded = PAPER_MD.replace("| paper-run-2 | 92.22 |", "| paper-run-2 | 92.23 |")
+    assert not _failed(v.check_paper(PAPER_MD, rounded))  # a hundredth: rounding
+
+
+def test_check_lines_exact_ignores_only_the_provenance_section():
+    prov = provenance.markdown({"command": "c", "commit": "abc", "versions": {}, "platform": {}})
+    other = provenance.markdown({"command": "d", "commit": "def", "versions": {}, "platform": {}})
+    a = PAPER_MD + "\n" + prov
+    assert not _failed(v.check_lines_exact(a, PAPER_MD + "\n" + other, "paper.md"))
+    changed = a.replace("90.52 (90.70, 91.00)", "90.52 (90.70, 91.01)")
+    assert changed != a
+    [bad] = _failed(v.check_lines_exact(a, changed, "paper.md"))
+    assert "91.00" in bad.committed and "91.01" in bad.rerun
+
+
+def test_reproduce_paper_verify_refuses_flags_that_choose_the_run(tmp_path):
+    from mount_env.benchmark import paper
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert paper.main(["--verify", str(ROOT / "results" / "paper"), "--budget", "10"]) == 2
+        assert paper.main(["--verify", str(tmp_path)]) == 2
+        assert paper.main(["--verify-out", str(tmp_path)]) == 2
+    text = err.getvalue()
+    assert "drop --budget" in text and "no paper.md" in text and "needs --verify" in text

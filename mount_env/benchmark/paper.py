@@ -19,6 +19,7 @@ It lives in the package (not in the script) so that tests and other code import 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -43,6 +44,7 @@ from .jobs import (
 )
 from .report import plot_convergence, regroup, simple_markdown_table
 from .store import atomic_write_text
+from .verify import PAPER_ROUNDING, Tolerances
 
 __all__ = ["Facts", "Settings", "main", "parse_args", "run"]
 
@@ -610,7 +612,7 @@ def paper_markdown(
 # --- command line --------------------------------------------------------------------------
 
 
-def parse_args(argv: list[str] | None = None) -> Settings:
+def parse_args(argv: list[str] | None = None) -> Settings | VerifySettings:
     defaults = Settings()
     parser = argparse.ArgumentParser(
         prog="experiments/reproduce_paper.py",
@@ -620,39 +622,155 @@ def parse_args(argv: list[str] | None = None) -> Settings:
     parser.add_argument(
         "--budget",
         type=int,
-        default=defaults.budget,
+        default=None,
         help=f"objective evaluations per run, >= 1 (default {defaults.budget})",
     )
     parser.add_argument(
         "--seeds",
         type=int,
-        default=defaults.seeds,
+        default=None,
         help="runs per (P_c, P_m) cell of the sweep, seeds 0..N-1, >= 1 "
         f"(default {defaults.seeds})",
     )
     parser.add_argument(
         "--runs",
         type=int,
-        default=defaults.runs,
+        default=None,
         help="runs at P_c = 0.8, P_m = 0.05 for Fig. 10 and Table 4, seeds 0..N-1, >= 1 "
         f"(default {defaults.runs}, as in the paper)",
     )
     parser.add_argument(
         "--out",
         type=out_path,
-        default=defaults.out,
+        default=None,
         help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out})",
+    )
+    parser.add_argument(
+        "--verify",
+        type=out_path,
+        metavar="DIR",
+        help="rerun the reproduction committed in DIR (e.g. results/paper) with the settings its "
+        "paper.md states, into --verify-out, and check it: where DIR's provenance gives the "
+        "versions and platform found here every line of paper.md must be equal; otherwise the "
+        f"Table 4 designs within {PAPER_ROUNDING:g} µm and each repeated-runs D row by the exact "
+        f"two-sided rank-sum test, p >= {Tolerances().rank_sum_alpha:g} (the 3-run sweep cells are "
+        "not checked). Exit 0 when it agrees, 1 with the differences listed",
+    )
+    parser.add_argument(
+        "--verify-out",
+        type=out_path,
+        metavar="DIR",
+        help="where the rerun of --verify writes (default out/verify/<name of DIR>, git-ignored)",
     )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
+    execution = execution_settings(args)
+    if args.verify is not None:
+        return _verify_settings(args, execution)
+    if args.verify_out is not None:
+        raise ValueError(f"--verify-out ({args.verify_out}) needs --verify DIR")
     return Settings(
-        budget=positive_flag("--budget", args.budget),
-        seeds=positive_flag("--seeds", args.seeds),
-        runs=positive_flag("--runs", args.runs),
-        out=args.out,
-        **execution_settings(args),
+        budget=positive_flag("--budget", defaults.budget if args.budget is None else args.budget),
+        seeds=positive_flag("--seeds", defaults.seeds if args.seeds is None else args.seeds),
+        runs=positive_flag("--runs", defaults.runs if args.runs is None else args.runs),
+        out=defaults.out if args.out is None else args.out,
+        **execution,
     )
 
 
+@dataclass(frozen=True)
+class VerifySettings:
+    """``--verify``: rerun the reproduction committed in ``committed`` into ``out``, then check."""
+
+    committed: Path
+    out: Path
+    execution: Mapping[str, Any]
+
+
+_HEADER = re.compile(
+    r"- budget (\d+) evaluations per run; seeds 0–(\d+) per sweep cell; (\d+) runs"
+)
+
+
+def _verify_settings(args: argparse.Namespace, execution: Mapping[str, Any]) -> VerifySettings:
+    given = [
+        flag
+        for flag, value in (
+            ("--budget", args.budget),
+            ("--seeds", args.seeds),
+            ("--runs", args.runs),
+            ("--out", args.out),
+        )
+        if value is not None
+    ]
+    if given:
+        raise ValueError(
+            f"--verify {args.verify} reruns with the settings its paper.md states; drop "
+            + ", ".join(given)
+        )
+    committed = Path(args.verify)
+    if not (committed / "paper.md").is_file():
+        raise ValueError(f"--verify {committed}: no paper.md (not a reproduce_paper.py result)")
+    out = (
+        Path("out/verify") / committed.resolve().name
+        if args.verify_out is None
+        else args.verify_out
+    )
+    if out.resolve() == committed.resolve() or committed.resolve() in out.resolve().parents:
+        raise ValueError(
+            f"--verify-out {out} is inside the committed folder {committed}; the rerun must not "
+            "write into it"
+        )
+    return VerifySettings(committed, out, dict(execution))
+
+
+def verify(settings: VerifySettings) -> tuple[bool, str]:
+    """Rerun the committed reproduction and check its paper.md: (every check agrees, report),
+    the report also written to ``OUT/verify.md``."""
+    from . import provenance
+    from . import verify as checks_lib
+
+    committed_md = (settings.committed / "paper.md").read_text(encoding="utf-8")
+    found = _HEADER.search(committed_md)
+    if found is None:
+        raise ValueError(
+            f"{settings.committed / 'paper.md'}: cannot read its budget, seeds and runs"
+        )
+    budget, seeds, runs = int(found.group(1)), int(found.group(2)) + 1, int(found.group(3))
+    run(Settings(budget=budget, seeds=seeds, runs=runs, out=settings.out, **settings.execution))
+    rerun_md = (settings.out / "paper.md").read_text(encoding="utf-8")
+    here = {"versions": provenance.package_versions(), "platform": provenance.platform_info()}
+    why = checks_lib.exact_mode(checks_lib.read_provenance(settings.committed), here)
+    if why:
+        found_checks = checks_lib.check_paper(committed_md, rerun_md)
+        preamble = [
+            "Mode: **tolerance**, because:",
+            "",
+            *(f"- {w}" for w in why),
+            "",
+            f"Tolerances: the Table 4 designs are deterministic, every D within {PAPER_ROUNDING:g} "
+            "µm (paper.md rounds to 2 decimals); each repeated-runs D row by the exact two-sided "
+            f"rank-sum test, p ≥ {Tolerances().rank_sum_alpha:g}. The sweep cells (3 runs, "
+            "median [IQR] only) are not checked.",
+        ]
+    else:
+        found_checks = checks_lib.check_lines_exact(committed_md, rerun_md, "paper.md")
+        preamble = ["Mode: **exact**: every line of paper.md (but its provenance) must be equal."]
+    text = checks_lib.render(
+        found_checks, committed=settings.committed, rerun=settings.out, preamble=preamble
+    )
+    atomic_write_text(settings.out / "verify.md", text)
+    return all(c.ok for c in found_checks), text
+
+
 def main(argv: list[str] | None = None) -> int:
-    return script_main(parse_args, run, lambda result: result["headline"], argv)
+    try:
+        settings = parse_args(argv)
+        if isinstance(settings, VerifySettings):
+            agrees, text = verify(settings)
+            print(text, end="")
+            return 0 if agrees else 1
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return script_main(lambda _: settings, run, lambda result: result["headline"], argv)

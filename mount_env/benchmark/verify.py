@@ -35,6 +35,8 @@ __all__ = [
     "Tolerances",
     "check_best_known",
     "check_exact",
+    "check_lines_exact",
+    "check_paper",
     "check_tolerance",
     "exact_mode",
     "mean_ranks",
@@ -43,6 +45,8 @@ __all__ = [
     "read_provenance",
     "read_table",
     "render",
+    "section_rows",
+    "without_provenance",
 ]
 
 Key = tuple[str, str]
@@ -498,6 +502,108 @@ def check_best_known(
                 "feasible",
                 "feasible" if feasible else "infeasible",
                 bool(feasible),
+            )
+        )
+    return checks
+
+
+# --- a Markdown report (reproduce_paper.py's paper.md) -----------------------------------------
+
+
+def without_provenance(md: str) -> str:
+    """``md`` without its ``## Provenance`` section (its commit and command differ by design)."""
+    out, skipping = [], False
+    for line in md.splitlines():
+        if line.startswith("## "):
+            skipping = line.strip() == "## Provenance"
+        if not skipping:
+            out.append(line)
+    return "\n".join(out)
+
+
+def check_lines_exact(committed: str, rerun: str, table: str) -> list[Check]:
+    """Two reports line by line, the provenance section left out: one check per differing line
+    (or one that says all are equal)."""
+    a, b = without_provenance(committed).splitlines(), without_provenance(rerun).splitlines()
+    checks = [
+        Check(table, f"line {i + 1}", x or "(none)", y or "(none)", False)
+        for i, (x, y) in enumerate(itertools.zip_longest(a, b, fillvalue=""))
+        if x != y
+    ]
+    return checks or [Check(table, f"all {len(a)} lines equal", "", "", True)]
+
+
+def section_rows(md: str, heading: str) -> list[list[str]]:
+    """The cells of every Markdown table row in the ``## `` section whose title starts with
+    ``heading`` (header and rule rows left out)."""
+    rows, inside, seen_header = [], False, False
+    for line in md.splitlines():
+        if line.startswith("## "):
+            inside, seen_header = line[3:].startswith(heading), False
+            continue
+        if inside and line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if not seen_header:
+                seen_header = True  # the header row
+            elif not all(set(c) <= set("-:") for c in cells):
+                rows.append(cells)
+    return rows
+
+
+def _float(cell: str) -> float:
+    return float(cell.strip("*").replace("−", "-").replace("+", ""))
+
+
+PAPER_ROUNDING = 0.01
+"""paper.md prints D to 2 decimals: a deterministic value that moved in its last bits may still
+round to the neighbouring hundredth."""
+
+
+def check_paper(committed: str, rerun: str, tolerances: Tolerances = Tolerances()) -> list[Check]:
+    """Tolerance checks of a ``paper.md``: the Table 4 designs (deterministic: every number
+    within :data:`PAPER_ROUNDING`) and each repeated-runs section's five D values (the rank-sum
+    test of :class:`Tolerances`). The sweep grids print 3 runs per cell as median [IQR] only,
+    which no test can judge both strictly and rarely wrongly; they are not checked."""
+    checks: list[Check] = []
+    table4_a, table4_b = section_rows(committed, "1."), section_rows(rerun, "1.")
+    if len(table4_a) != len(table4_b) or not table4_a:
+        checks.append(
+            Check("Table 4 designs", "rows", str(len(table4_a)), str(len(table4_b)), False)
+        )
+    for row_a, row_b in zip(table4_a, table4_b, strict=False):
+        ok = row_a[0] == row_b[0] and len(row_a) == len(row_b)
+        worst = 0.0
+        if ok:
+            worst = max(
+                abs(_float(x) - _float(y)) for x, y in zip(row_a[1:], row_b[1:], strict=True)
+            )
+            ok = worst <= PAPER_ROUNDING + 1e-9
+        checks.append(
+            Check(
+                "Table 4 designs",
+                f"{row_a[0]}: every D within {PAPER_ROUNDING:g} µm",
+                " ".join(row_a[1:]),
+                " ".join(row_b[1:]),
+                ok,
+            )
+        )
+    for section in ("5.", "6."):
+        d_a = [r for r in section_rows(committed, section) if r[0].strip("*").startswith("D ")]
+        d_b = [r for r in section_rows(rerun, section) if r[0].strip("*").startswith("D ")]
+        title = f"section {section[:-1]} (repeated runs)"
+        if not d_a or not d_b:
+            checks.append(Check(title, "the D row", str(bool(d_a)), str(bool(d_b)), False))
+            continue
+        a = [_float(c) for c in d_a[0][1:]]
+        b = [_float(c) for c in d_b[0][1:]]
+        p = rank_sum_p(a, b)
+        checks.append(
+            Check(
+                title,
+                f"D of the runs: rank-sum p ≥ {tolerances.rank_sum_alpha:g}",
+                " ".join(f"{x:.2f}" for x in a),
+                f"{' '.join(f'{x:.2f}' for x in b)} (p = {p:.3g})",
+                p >= tolerances.rank_sum_alpha and len(a) == len(b),
             )
         )
     return checks
