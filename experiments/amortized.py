@@ -4,6 +4,7 @@ per-engine CMA-ES and random search on held-out engines.
     python experiments/amortized.py [--problems i4-car | --problems cars] [--algorithms ppo,sac]
         [--train-steps ppo=200000,sac=50000] [--n-envs 16] [--train-seed 0] [--test-engines 20]
         [--budgets 1,10,30,100,300,1000,3000] [--baseline-seeds 3] [--out results/amortized]
+    python experiments/amortized.py --verify [--out results/amortized]
 
 Baseline runs are kept in OUT/runs.jsonl and trained policies in OUT/policies/; a rerun skips
 and loads them. Writes OUT/results.md, OUT/results.json and OUT/value_vs_budget.png. See

@@ -3,6 +3,7 @@
     python experiments/best_known.py [--problem NAME ...] [--env mount_env/EngineMount-v0]
         [--budget N] [--starts 8] [--report] [--out results/best_known.json] [--workers N]
         [--scheduler tcp://HOST:PORT]
+    python experiments/best_known.py --verify [--out results/best_known.json]
 
 Without --env or --problem: every registered problem but `paper` (whose best known is the
 entry of its environment, --env mount_env/EngineMount-v0), each with its own budget. Resumable

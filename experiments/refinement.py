@@ -4,6 +4,7 @@ CMA-ES and Powell started from the same designs.
     python experiments/refinement.py [--problem i4-car] [--steps 10] [--max-step 0.2]
         [--train-steps ppo=800000] [--n-envs 16] [--test-starts 20]
         [--budget-multiples 1,2,5,10,30] [--baseline-seeds 3] [--out results/refinement]
+    python experiments/refinement.py --verify [--out results/refinement]
 
 Baseline runs are kept in OUT/runs.jsonl and the trained policy in OUT/policies/; a rerun skips
 and loads them. Writes OUT/results.md, OUT/results.json and OUT/value_vs_budget.png. See

@@ -3,6 +3,7 @@
     python experiments/reproduce_paper.py [--budget 2000] [--seeds 3] [--runs 5]
         [--out results/paper] [--workers N] [--scheduler tcp://HOST:PORT] [--connect-timeout 10]
         [--worker-timeout 60] [--fresh] [--no-progress]
+    python experiments/reproduce_paper.py --verify results/paper [--verify-out DIR] [--workers N]
 
 The P_c × P_m sweep and the repeated runs of ``aca`` and ``aca-sym``, resumable through
 OUT/runs.jsonl; writes OUT/paper.md and the plots. The logic is mount_env.benchmark.paper; see

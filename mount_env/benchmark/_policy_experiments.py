@@ -886,6 +886,14 @@ def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
     parser.add_argument("--reward", choices=REWARDS, default=default.reward)
     parser.add_argument("--out", type=out_path, default=default.out)
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="no training and no baseline run: re-evaluate every stored design of "
+        "OUT/results.json (value within 1e-9 relative, feasibility equal) and re-predict the "
+        "committed policies' designs (value within 1e-4 relative: float32 networks); exit 0 when "
+        "all agree, 1 with the differences listed. Takes only --out",
+    )
 
 
 def baseline_fields(
