@@ -886,6 +886,14 @@ def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
     parser.add_argument("--reward", choices=REWARDS, default=default.reward)
     parser.add_argument("--out", type=out_path, default=default.out)
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="no training and no baseline run: re-evaluate every stored design of "
+        "OUT/results.json (value within 1e-9 relative, feasibility equal) and re-predict the "
+        "committed policies' designs (value within 1e-4 relative: float32 networks); exit 0 when "
+        "all agree, 1 with the differences listed. Takes only --out",
+    )
 
 
 def baseline_fields(
@@ -904,3 +912,29 @@ def baseline_fields(
         }
     )
     return {"key": baseline_record_key(fields), **fields}
+
+
+# --- --verify of a committed result ---------------------------------------------------------------
+
+
+def verify_main(
+    args: Sequence[str], default_out: Path, verify: Callable[[Path], tuple[bool, str]]
+) -> int:
+    """``--verify [--out DIR]`` of a policy experiment: only these flags (the settings come from
+    ``DIR/results.json``); exit 0 when every check agrees, 1 when one differs, 2 on bad input."""
+    rest = [a for a in args if a != "--verify"]
+    folder = Path(default_out)
+    if rest[:1] == ["--out"] and len(rest) == 2:
+        folder, rest = Path(rest[1]), []
+    try:
+        if rest:
+            raise ValueError(
+                "--verify reads every setting from OUT/results.json and takes only --out DIR; "
+                f"drop {' '.join(rest)}"
+            )
+        agrees, text = verify(folder)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    return 0 if agrees else 1
