@@ -1,21 +1,33 @@
 # Both targets set everything up from nothing but Python 3.11: they create or refresh .venv,
 # install the CPU build of torch first (a bare torch requirement would pull a CUDA build),
-# then the package with its dev and extra-optimizers extras (the tests use both), then run.
+# then the exact versions of requirements.lock (those that made results/), then the package
+# itself with its dev and extra-optimizers extras (the tests use both) and no further deps.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: compare test lint setup clean
+.PHONY: compare test lint setup lock clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,extra-optimizers]"
+	$(PY) -m pip install --quiet "$$(grep -i '^torch==' requirements.lock)"
+	$(PY) -m pip install --quiet -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps -e ".[dev,extra-optimizers]"
 	touch $(STAMP)
+
+# Rewrites requirements.lock from what .venv has now (after changing a dependency in
+# pyproject.toml: install it into .venv, then `make lock`); the file's comment lines are kept,
+# torch loses its local "+cpu" label so that the pin also matches the CPU index's wheel.
+lock:
+	test -x $(PY)
+	{ grep '^#' requirements.lock; \
+	  $(PY) -m pip freeze --all --exclude-editable | grep -v -i '^pip==' \
+	  | sed -E 's/^(torch==[^+]*)\+[a-z0-9.]+$$/\1/'; } > requirements.lock.tmp
+	mv requirements.lock.tmp requirements.lock
 
 # The problem suite: every problem x every optimiser x seeds 0-4 at 20 x dim evaluations per
 # run, into results/suite/ (about 9 min on 2 cores); a rerun only rewrites the tables.
