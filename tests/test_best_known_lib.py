@@ -35,7 +35,7 @@ ENTRY_KEYS = {
     "mount_env_version",
     "command",
 }
-"""The documented format of a problem's entry in results/best_known.json."""
+"""The documented format of a problem's entry in mount_env/problems/data/best_known.json."""
 QUIET = ["--workers", "1", "--no-progress"]
 
 
@@ -84,8 +84,10 @@ def test_the_default_problems_are_every_problem_with_its_own_entry():
 
 
 def test_the_budget_table_holds_the_budgets_of_the_committed_best_knowns():
-    """A rerun of ``best_known.py`` searches at the budgets behind results/best_known.json."""
-    entries = json.loads((ROOT / "results" / "best_known.json").read_text(encoding="utf-8"))
+    """A rerun of ``best_known.py`` searches at the budgets behind the committed best knowns."""
+    entries = json.loads(
+        (ROOT / "mount_env" / "problems" / "data" / "best_known.json").read_text(encoding="utf-8")
+    )
     for name, budget in bk.BUDGETS.items():
         assert entries[name]["budget_per_start"] == budget, name
     for name in bk.BUDGETS:

@@ -2,7 +2,7 @@
 design becomes the reference value of the problems and of the paper's environment.
 
     python experiments/best_known.py [--problem NAME ...] [--env ENV_ID] [--budget N]
-        [--starts 8] [--report] [--out results/best_known.json] [--workers N]
+        [--starts 8] [--report] [--out mount_env/problems/data/best_known.json] [--workers N]
         [--scheduler tcp://HOST:PORT] [--connect-timeout 10] [--worker-timeout 60] [--fresh]
 
 Without ``--env`` or ``--problem`` it searches every problem of :func:`default_problems` (every
@@ -17,7 +17,9 @@ design becomes the entry in the JSON file: keyed by env id (``D_um``), or by pro
 augmented Lagrangian), with the command that reproduces it and how well the starts agree. The runs
 are kept in best_known_runs.jsonl beside the JSON file, so an interrupted search resumes; each
 target's entry is written as soon as its starts are done. ``--report`` then writes
-``problems/best_known_report.json`` beside the JSON file (:func:`best_known_report`).
+``problems/best_known_report.json`` beside the JSON file (:func:`best_known_report`). The default
+JSON file is package data (:data:`BEST_KNOWN_PATH`); its runs and report stay in ``results/``
+(:func:`results_folder`), out of the package.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ __all__ = [
     "default_problems",
     "main",
     "parse_args",
+    "results_folder",
     "run",
 ]
 
@@ -68,8 +71,10 @@ OPTIONS = {"sigma0": 0.3}
 """The optimiser and its options: part of every run's store key, so changing them reruns all."""
 STORE_NAME = "best_known_runs.jsonl"
 REPORT_NAME = "best_known_report.json"
-REPORT_PATH = BEST_KNOWN_PATH.parent / "problems" / REPORT_NAME
-"""Where the report of the committed best-known file goes (``<out folder>/problems/``)."""
+RESULTS_DIR = Path(__file__).resolve().parents[2] / "results"
+"""The source tree's results folder: the run store and the report of the default search."""
+REPORT_PATH = RESULTS_DIR / "problems" / REPORT_NAME
+"""Where the report of the committed best-known file goes."""
 SCRIPT = "python experiments/best_known.py"
 DEFAULT_STARTS = 8
 ENV_BUDGET = 40_000
@@ -81,8 +86,8 @@ BUDGETS: dict[str, int] = {
     "v6-60": 150_000,
     "i4-car-robust": 25_000,
 }
-"""Evaluations per start of each built-in problem, those of the searches behind
-results/best_known.json (so that a rerun finds their starts in the store): more where the 8
+"""Evaluations per start of each built-in problem, those of the searches behind the committed
+best knowns (so that a rerun finds their starts in the store): more where the 8
 starts of a shorter search disagreed (i3-car and v6-60 spread 150 % and 250 % over the best at
 50 000), fewer where a scenario-heavy evaluation is slow (i4-car-robust: 40 scenarios per
 design)."""
@@ -90,6 +95,14 @@ EVALUATIONS_PER_DIM = 2000
 """A problem not in :data:`BUDGETS` (a third party's) gets this many evaluations per variable."""
 ENV_OF_PROBLEM = {problem: env_id for env_id, problem in ENV_PROBLEMS.items()}
 """The problems that are an environment (``paper``): their best known is the environment's."""
+
+
+def results_folder(out: Path) -> Path:
+    """Where the run store and report of a search writing ``out`` go: beside ``out``, but
+    :data:`RESULTS_DIR` for the package's own best-known file, so that the package holds no
+    store (a wheel would ship it)."""
+    out = Path(out)
+    return RESULTS_DIR if out.resolve() == BEST_KNOWN_PATH.resolve() else out.parent
 
 
 def budget_for(name: str, dim: int) -> int:
@@ -156,7 +169,7 @@ class BestKnownSettings:
 
     @property
     def report_path(self) -> Path:
-        return Path(self.out).parent / "problems" / REPORT_NAME
+        return results_folder(self.out) / "problems" / REPORT_NAME
 
 
 # --- the report of the best-known designs -------------------------------------------------------
@@ -316,7 +329,7 @@ def run(settings: BestKnownSettings) -> list[str]:
     version = _version()
     execution = execution_of(settings)
     lines = []
-    with open_output(out.parent, "--out", store_name=STORE_NAME) as store:
+    with open_output(results_folder(out), "--out", store_name=STORE_NAME) as store:
         if execution.pop("fresh") and store.path.exists():
             store.path.unlink()  # once, not per target
         for target in settings.targets:
@@ -416,12 +429,13 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
         type=out_path,
         default=BEST_KNOWN_PATH,
         help=f"the JSON file of best-known entries (default {BEST_KNOWN_PATH}); the runs go to "
-        f"{STORE_NAME} beside it",
+        f"{STORE_NAME} beside it ({RESULTS_DIR} for the default)",
     )
     parser.add_argument(
         "--report",
         action="store_true",
-        help=f"after the search, write problems/{REPORT_NAME} beside --out: per problem its "
+        help=f"after the search, write problems/{REPORT_NAME} beside --out ({REPORT_PATH} for "
+        "the default): per problem its "
         "value, feasibility, rigid-body modes and variables at bounds",
     )
     add_execution_arguments(parser)

@@ -83,7 +83,9 @@ runs take most of the time and grow with the square of the budget."""
 SUITE_EXTRA_CONFIGURATIONS = ("cmaes(bipop=True)",)
 """Configurations the suite runs besides every registered optimiser with its defaults (each only
 when its optimiser offers the option)."""
-BEST_KNOWN_PATH = Path(__file__).resolve().parents[2] / "results" / "best_known.json"
+BEST_KNOWN_PATH = Path(__file__).resolve().parents[1] / "problems" / "data" / "best_known.json"
+"""The best-known file in the source tree, where ``experiments/best_known.py`` writes: package
+data (``mount_env.problems.suite.BEST_KNOWN_RESOURCE`` reads it), so an installed wheel has it."""
 TARGET_MARGIN = 0.01
 """A run succeeds when its best D is within 1 % of the best known D."""
 

@@ -460,7 +460,7 @@ def headline_table(facts: Facts, five: Mapping[str, Sequence[Mapping[str, Any]]]
     if facts.best_known_um is not None:
         rows.append(
             [
-                "best known (long CMA-ES search, results/best_known.json)",
+                "best known (long CMA-ES search, mount_env/problems/data/best_known.json)",
                 f"{facts.best_known_um:.2f}",
             ]
         )
@@ -490,7 +490,8 @@ def why_they_differ(facts: Facts) -> str:
         starts = facts.best_known.get("all_starts_D_um") or [facts.best_known_um]
         best_known = (
             f" The best D known for this model is {facts.best_known_um:.2f} µm: a long CMA-ES "
-            f"search (`results/best_known.json`) ended there from {len(starts)} start(s), all "
+            "search (`mount_env/problems/data/best_known.json`) ended there from "
+            f"{len(starts)} start(s), all "
             f"within {max(starts) - min(starts):.4f} µm of each other."
         )
     return (

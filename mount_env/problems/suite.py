@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,8 +17,11 @@ from .core import BestKnown, Problem, decoupling, frequency_band, static_deflect
 from .registry import register
 from .scenarios import speed_scenarios, stiffness_tolerance_scenarios
 
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
 __all__ = [
-    "BEST_KNOWN_PATH",
+    "BEST_KNOWN_RESOURCE",
     "CAR_LIMITS",
     "CAR_PENALTY_SCALE_N",
     "CAR_PROBLEMS",
@@ -34,18 +39,29 @@ __all__ = [
     "v6_60",
 ]
 
-BEST_KNOWN_PATH = Path(__file__).resolve().parents[2] / "results" / "best_known.json"
-"""Where ``experiments/best_known.py`` stores the paper problem's best known (by env id)."""
+BEST_KNOWN_RESOURCE: Traversable = files(__package__).joinpath("data", "best_known.json")
+"""The best knowns of the problems and of the paper's environment (``experiments/best_known.py``
+writes them), package data so that an installed wheel has its targets; read through
+``importlib.resources`` so that any installer's layout (a zip too) serves it."""
 PAPER_ENV_ID = "mount_env/EngineMount-v0"
 """The environment that is the ``paper`` problem (its key in the best-known file)."""
 
 
-def _paper_best_known(path: Path = BEST_KNOWN_PATH) -> BestKnown | None:
-    """The ``paper`` entry of the best-known file, or None when there is none."""
-    if not path.is_file():
-        return None
+def _read_entry(key: str, path: Path | Traversable | None) -> object:
+    """Entry ``key`` of the best-known file (:data:`BEST_KNOWN_RESOURCE` by default), or None."""
+    source = BEST_KNOWN_RESOURCE if path is None else path
     try:
-        entry = json.loads(path.read_text(encoding="utf-8")).get(PAPER_ENV_ID)
+        if not source.is_file():
+            return None
+        return json.loads(source.read_text(encoding="utf-8")).get(key)
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _paper_best_known(path: Path | Traversable | None = None) -> BestKnown | None:
+    """The ``paper`` entry of the best-known file, or None when there is none."""
+    entry = _read_entry(PAPER_ENV_ID, path)
+    try:
         value, design = float(entry["D_um"]), entry["design"]
     except (OSError, ValueError, TypeError, KeyError, AttributeError):
         return None
@@ -194,13 +210,10 @@ ROBUST_SEED = 12
 """The seed of the tolerance draws (common random numbers, fixed with the problem)."""
 
 
-def _best_known(name: str, path: Path | None = None) -> BestKnown | None:
+def _best_known(name: str, path: Path | Traversable | None = None) -> BestKnown | None:
     """The ``name`` entry of the best-known file (value, design, command), or None."""
-    path = BEST_KNOWN_PATH if path is None else path
-    if not path.is_file():
-        return None
+    entry = _read_entry(name, path)
     try:
-        entry = json.loads(path.read_text(encoding="utf-8")).get(name)
         return BestKnown(float(entry["value"]), tuple(entry["design"]), str(entry["command"]))
     except (OSError, ValueError, TypeError, KeyError, AttributeError):
         return None

@@ -1,5 +1,5 @@
 #!/bin/sh
-# The best-known searches behind results/best_known.json (issue 12): 8 IPOP-CMA-ES starts per
+# The best-known searches behind mount_env/problems/data/best_known.json (issue 12): 8 IPOP-CMA-ES starts per
 # problem, constrained through pycma's augmented Lagrangian, at the budgets of
 # mount_env.benchmark.best_known.BUDGETS where the search was rerun longer. Resumable: finished
 # starts are kept in results/best_known_runs.jsonl and are not rerun. One worker leaves a core free.
