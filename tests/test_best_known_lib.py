@@ -230,3 +230,36 @@ def test_the_report_reads_a_hand_built_entry(tmp_path):
     path.write_text(json.dumps({"i4-car": {**entry, "design": [0.1, 0.2]}}))
     with pytest.raises(ValueError, match=r"entry 'i4-car' has a design of shape \(2,\)"):
         bk.best_known_report(path=path)
+
+
+# --- where the files go ------------------------------------------------------------------------
+
+
+def test_the_default_search_keeps_its_runs_and_report_out_of_the_package(tmp_path, monkeypatch):
+    """The best-known file is package data; a store or report beside it would ship in a wheel."""
+    package = Path(bk.__file__).resolve().parents[1]
+    assert bk.BEST_KNOWN_PATH.is_relative_to(package)
+    settings = bk.parse_args(["--problem", "i4-car"])
+    assert settings.out == bk.BEST_KNOWN_PATH
+    for path in (bk.results_folder(settings.out), settings.report_path):
+        assert not path.is_relative_to(package), path
+    assert bk.results_folder(settings.out) == bk.RESULTS_DIR
+    assert settings.report_path == bk.REPORT_PATH
+    monkeypatch.chdir(package / "problems")  # the same file by a relative path is the same
+    assert bk.results_folder(Path("data") / bk.BEST_KNOWN_PATH.name) == bk.RESULTS_DIR
+    other = tmp_path / "bk.json"  # any other --out keeps its runs and report beside it
+    assert bk.results_folder(other) == tmp_path
+    assert bk.parse_args(["--out", str(other)]).report_path.parent.parent == tmp_path
+
+
+def test_the_problems_read_the_package_data_that_best_known_py_writes():
+    from mount_env.problems import suite
+
+    assert Path(str(suite.BEST_KNOWN_RESOURCE)).resolve() == bk.BEST_KNOWN_PATH
+    entries = json.loads(bk.BEST_KNOWN_PATH.read_text(encoding="utf-8"))
+    for name in problems.available().usable():
+        key = bk.ENV_OF_PROBLEM.get(name, name)
+        if key in entries:
+            best = problems.get(name).best_known
+            assert best is not None, name
+            assert best.value == entries[key].get("value", entries[key].get("D_um")), name
