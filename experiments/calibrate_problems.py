@@ -26,7 +26,9 @@ import numpy as np
 
 import optimizers
 from mount_env import problems
+from mount_env.benchmark import provenance
 from mount_env.benchmark.best_known import REPORT_NAME, best_known_report, write_report
+from mount_env.benchmark.jobs import invoked_as, result_provenance
 from mount_env.problems.core import Problem
 
 DEFAULT_PROBLEMS = ("paper-admissible", "i4-car", "i3-car", "v6-60", "i4-car-robust")
@@ -130,10 +132,24 @@ def markdown(records: list[dict[str, Any]]) -> str:
         for name, c in r["random"]["constraints"].items():
             lines.append(f"- {name}: {c['satisfied_share']:.1%} (median g {c['median_g']:+.3f})")
         lines.append("")
+    # a rerun of some problems keeps the others' records: each run's provenance, with its problems
+    made: dict[str, tuple[list[str], dict[str, Any]]] = {}
+    for r in records:
+        prov = r.get("provenance") or {}
+        made.setdefault(json.dumps(prov, sort_keys=True), ([], prov))[0].append(r["problem"])
+    for names, prov in made.values():
+        if len(made) > 1:
+            lines += [f"Problems {', '.join(f'`{n}`' for n in names)}:", ""]
+        lines.append(provenance.markdown(prov) if prov else "## Provenance\n\nnot recorded\n")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
+    with invoked_as("experiments/calibrate_problems.py", argv):
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="experiments/calibrate_problems.py", description=__doc__)
     parser.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS))
     parser.add_argument("--random", type=int, default=5000, help="uniform random designs")
@@ -184,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     for problem in chosen:
         record = calibrate(problem, args.random, args.budget, args.seeds)
+        record["provenance"] = result_provenance()
         records.append(record)
         print(json.dumps({k: record[k] for k in ("problem", "random", "checks")}), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -34,6 +34,7 @@ ENTRY_KEYS = {
     "wall_time_s",
     "mount_env_version",
     "command",
+    "provenance",
 }
 """The documented format of a problem's entry in mount_env/problems/data/best_known.json."""
 QUIET = ["--workers", "1", "--no-progress"]

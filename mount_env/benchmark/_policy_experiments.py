@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from ..problems import Problem
-from .jobs import out_path
+from . import provenance
+from .jobs import out_path, result_provenance
 from .report import _figure, _save, simple_markdown_table
 from .store import RunStore, StoreError, atomic_output, atomic_write_text
 
@@ -859,9 +860,12 @@ def baseline_tables(
 
 
 def write_results(out: Path, text: str, results: Mapping[str, Any]) -> None:
-    """``results.md`` (the report's text) and ``results.json`` (∞ as "inf") in ``out``."""
-    atomic_write_text(out / "results.md", text)
-    atomic_write_text(out / "results.json", json.dumps(_finite_json(results), indent=1) + "\n")
+    """``results.md`` (the report's text) and ``results.json`` (∞ as "inf") in ``out``, each
+    with the provenance of the numbers (command, commit, versions, platform)."""
+    prov = result_provenance()
+    atomic_write_text(out / "results.md", text.rstrip("\n") + "\n\n" + provenance.markdown(prov))
+    stored = {**results, "provenance": prov}
+    atomic_write_text(out / "results.json", json.dumps(_finite_json(stored), indent=1) + "\n")
 
 
 def csv_names(text: str) -> tuple[str, ...]:

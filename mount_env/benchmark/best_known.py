@@ -46,6 +46,7 @@ from .jobs import (
     open_output,
     out_path,
     positive_flag,
+    result_provenance,
     script_main,
 )
 from .store import atomic_write_text
@@ -276,6 +277,7 @@ def _problem_entry(target: Target, unit: str, starts: int, records: list[dict]) 
         "wall_time_s": sum(r["wall_time_s"] for r in records),
         "mount_env_version": _version(),
         "command": target.command(starts),
+        "provenance": result_provenance(),
     }
 
 
@@ -290,6 +292,7 @@ def _env_entry(target: Target, starts: int, records: list[dict]) -> dict:
         "all_starts_D_um": sorted(r["best_value"] for r in records),
         "mount_env_version": _version(),
         "command": target.command(starts),
+        "provenance": result_provenance(),
     }
 
 
@@ -453,4 +456,6 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return script_main(parse_args, run, lambda lines: "\n".join(lines) + "\n", argv)
+    return script_main(
+        parse_args, run, lambda lines: "\n".join(lines) + "\n", argv, "experiments/best_known.py"
+    )

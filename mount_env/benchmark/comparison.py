@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from . import provenance
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
@@ -30,11 +31,13 @@ from .jobs import (
     execute_in,
     execution_of,
     execution_settings,
+    invoked_as,
     job_dim,
     open_output,
     optimizer_label,
     out_path,
     positive_flag,
+    result_provenance,
 )
 from .report import (
     markdown_table,
@@ -419,7 +422,9 @@ def _write_reports(
         "![ecdf](ecdf.png)",
         "",
     ]
-    atomic_write_text(out / "results.md", "\n".join(header))
+    prov = result_provenance()
+    atomic_write_text(out / "results.md", "\n".join(header) + "\n" + provenance.markdown(prov))
+    write_provenance(out, prov)
     constants = {
         "env_id": settings.env_id or settings.problem,
         "budget": settings.budget,
@@ -653,8 +658,17 @@ DATA_PROFILE_TAU = 1e-2
 the random-design median to the best known."""
 
 
+def write_provenance(out: Path, prov: Mapping[str, Any]) -> None:
+    """``provenance.json`` beside a results.md: how the tables were made, for
+    :func:`provenance.compare` to say whether a rerun may be asked to agree exactly."""
+    atomic_write_text(out / "provenance.json", json.dumps(prov, indent=2) + "\n")
+
+
 def _problem_section(
-    settings: SuiteSettings, problem_name: str, records: list[dict[str, Any]]
+    settings: SuiteSettings,
+    problem_name: str,
+    records: list[dict[str, Any]],
+    prov: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One problem's report in ``OUT/<problem>/``: the one-target table (with the share of runs
     that found a feasible design), its convergence plot and its ECDF; what the suite needs."""
@@ -713,6 +727,8 @@ def _problem_section(
     if best_known is not None and easy > best_known * (1.0 + TARGET_MARGIN):
         plot_ecdf(folder / "ecdf.png", records, target_ladder(best_known, easy), budget, unit=unit)
         lines += ["![ecdf](ecdf.png)", ""]
+    if prov is not None:
+        lines += [provenance.markdown(prov)]
     atomic_write_text(folder / "results.md", "\n".join(lines))
     return {
         "problem": problem,
@@ -761,7 +777,8 @@ def _write_suite_reports(settings: SuiteSettings, records: list[dict[str, Any]])
     out = settings.out
     by_problem = {p: [r for r in records if r["problem"] == p] for p in settings.problems}
     records = [r for runs in by_problem.values() for r in runs]  # the problems' order
-    sections = {p: _problem_section(settings, p, runs) for p, runs in by_problem.items()}
+    prov = result_provenance()
+    sections = {p: _problem_section(settings, p, runs, prov) for p, runs in by_problem.items()}
     dims = {p: s["problem"].dim for p, s in sections.items()}
     left_out = {p: why for p, s in sections.items() if (why := _suite_left_out(s))}
     counted = [p for p in settings.problems if p not in left_out]
@@ -827,7 +844,8 @@ def _write_suite_reports(settings: SuiteSettings, records: list[dict[str, Any]])
             (out / name).unlink(missing_ok=True)  # a stale plot would belie the text
 
     header = _suite_markdown(settings, sections, ranks, counted, left_out, figures)
-    atomic_write_text(out / "results.md", header)
+    atomic_write_text(out / "results.md", header + "\n\n" + provenance.markdown(prov))
+    write_provenance(out, prov)
     write_grouped_csv(
         out / "results.csv",
         [
@@ -1150,12 +1168,13 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
 def main(argv: list[str] | None = None) -> int:
     try:
         settings = parse_args(argv)
-        if isinstance(settings, SuiteSettings):
-            result = run_suite(settings)
-            print(result["table"], end="")
-            print(f"tables and plots: {settings.out / 'results.md'}", file=sys.stderr)
-            return 0
-        result = run(settings)
+        with invoked_as("experiments/compare.py", argv):
+            if isinstance(settings, SuiteSettings):
+                result = run_suite(settings)
+                print(result["table"], end="")
+                print(f"tables and plots: {settings.out / 'results.md'}", file=sys.stderr)
+                return 0
+            result = run(settings)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

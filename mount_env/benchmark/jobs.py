@@ -21,10 +21,12 @@ import json
 import math
 import multiprocessing
 import os
+import shlex
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,7 @@ import numpy as np
 
 from optimizers.base import to_jsonable
 
+from . import provenance
 from .store import RunStore, StoreError
 
 __all__ = [
@@ -50,11 +53,13 @@ __all__ = [
     "execution_of",
     "execution_settings",
     "expand_trace",
+    "invoked_as",
     "open_output",
     "optimizer_label",
     "out_path",
     "positive_flag",
     "positive_seconds",
+    "result_provenance",
     "run_job",
     "spec_key",
     "warm_up",
@@ -927,16 +932,44 @@ def execution_settings(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+_COMMAND: ContextVar[str | None] = ContextVar("mount_env_command", default=None)
+
+
+@contextmanager
+def invoked_as(script: str, argv: Sequence[str] | None) -> Iterator[str]:
+    """Within the block, :func:`result_provenance` names ``python <script> <argv>``: the command
+    to retype for what the block writes (this process's own command line when ``argv`` is None,
+    i.e. when the script was started from a shell)."""
+    if argv is None:
+        command = provenance.command_line()
+    else:
+        command = " ".join(["python", script, shlex.join(list(argv))]).rstrip()
+    token = _COMMAND.set(command)
+    try:
+        yield command
+    finally:
+        _COMMAND.reset(token)
+
+
+def result_provenance() -> dict[str, Any]:
+    """:func:`provenance.collect` for a committed result: the command of the running script
+    (:func:`invoked_as`), else this process's command line."""
+    return provenance.collect(_COMMAND.get())
+
+
 def script_main(
     parse_args: Callable[[list[str] | None], Any],
     run: Callable[[Any], Any],
     render: Callable[[Any], str],
     argv: list[str] | None,
+    script: str | None = None,
 ) -> int:
     """A script's ``main``: ``render(run(parse_args(argv)))`` on stdout (exit code 0), or a bad
-    flag's ``error: …`` line on stderr (exit code 2)."""
+    flag's ``error: …`` line on stderr (exit code 2). ``script`` (``experiments/x.py``) names the
+    command in the provenance of what ``run`` writes."""
     try:
-        result = run(parse_args(argv))
+        with invoked_as(script, argv) if script else nullcontext():
+            result = run(parse_args(argv))
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

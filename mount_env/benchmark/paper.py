@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from . import provenance
 from .comparison import BEST_KNOWN_PATH, _version, load_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
@@ -39,6 +40,7 @@ from .jobs import (
     open_output,
     out_path,
     positive_flag,
+    result_provenance,
     script_main,
 )
 from .report import plot_convergence, regroup, simple_markdown_table
@@ -411,7 +413,8 @@ def _report(
         five_tables,
         headline,
     )
-    atomic_write_text(out / "paper.md", text)
+    prov = result_provenance()
+    atomic_write_text(out / "paper.md", text.rstrip("\n") + "\n\n" + provenance.markdown(prov))
     return {
         "ran": report.ran,
         "skipped": report.skipped,
@@ -656,4 +659,6 @@ def parse_args(argv: list[str] | None = None) -> Settings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return script_main(parse_args, run, lambda result: result["headline"], argv)
+    return script_main(
+        parse_args, run, lambda result: result["headline"], argv, "experiments/reproduce_paper.py"
+    )

@@ -658,4 +658,6 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)
+    return script_main(
+        parse_args, run, lambda results: results["table"] + "\n", argv, "experiments/refinement.py"
+    )
