@@ -8,10 +8,12 @@ import contextlib
 import dataclasses
 import io
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
 import pytest
+from provenance_check import assert_record
 
 from mount_env import problems
 from mount_env.benchmark import best_known as bk
@@ -155,6 +157,8 @@ def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scr
         assert entry["command"] == (
             f"python experiments/best_known.py --problem {name} --budget 120 --starts 2"
         )
+        argv = [*flags, *QUIET, "--out", str(out)]
+        assert_record(entry["provenance"], "python experiments/best_known.py " + shlex.join(argv))
         assert f"best known on {name}: {entry['value']:.6g} µm" in stdout
     # A rerun executes nothing; one more start runs only that start.
     code, _, stderr = _main([*flags, *QUIET, "--out", str(out)])

@@ -8,6 +8,7 @@ import contextlib
 import io
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from provenance_check import assert_section
 
 from mount_env import PAPER_DESIGNS, PAPER_ENGINE, mount_peaks, peak_displacement
 from mount_env.benchmark import paper
@@ -38,9 +40,10 @@ def _main(argv: list[str]) -> tuple[int, str, str]:
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("paper")
-    code, stdout, stderr = _main([*TINY, "--out", str(out)])
+    argv = [*TINY, "--out", str(out)]
+    code, stdout, stderr = _main(argv)
     assert code == 0, stderr
-    return {"out": out, "stdout": stdout, "stderr": stderr}
+    return {"out": out, "stdout": stdout, "stderr": stderr, "argv": argv}
 
 
 def _records(out: Path) -> list[dict]:
@@ -73,6 +76,7 @@ def test_every_output_exists_and_the_headline_is_printed(tiny):
     markdown = (out / "paper.md").read_text()
     for name in names[2:]:
         assert f"]({name})" in markdown
+    assert_section(markdown, "python experiments/reproduce_paper.py " + shlex.join(tiny["argv"]))
     assert "| paper, Table 4 (its own model) | 81.45–81.67 |" in tiny["stdout"]
     assert f"{N_RECORDS} run(s) executed, 0 skipped" in tiny["stderr"]
     assert not list(out.glob(".*tmp*")), "no temporary files are left behind"

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from provenance_check import assert_record, assert_section
 
 import optimizers
 from mount_env import problems
@@ -137,6 +138,8 @@ def test_amortized_end_to_end(tmp_path: Path) -> None:
         assert meta["evaluations"] >= TINY_AMORTIZED["train_steps"][algo]
     saved = json.loads((out / "results.json").read_text())
     assert len(saved["engines"]) == 2
+    assert_record(saved["provenance"])
+    assert_section((out / "results.md").read_text())
     problem_of = {s: A.held_out_problem(settings, s) for s in settings.test_seeds}
     _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
     _check_cells(saved, "engines", "engine_seed")
@@ -210,6 +213,8 @@ def test_refinement_end_to_end(tmp_path: Path) -> None:
         assert (out / name).is_file(), name
     assert (out / "policies" / "ppo.zip").is_file()
     saved = json.loads((out / "results.json").read_text())
+    assert_record(saved["provenance"])
+    assert_section((out / "results.md").read_text())
     problem = problems.get(settings.problem)
     _check_design_entries(saved, lambda entry: problem)
     _check_cells(saved, "starts", "start_seed")

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from provenance_check import assert_record, assert_section
 
 import optimizers
 from mount_env import problems
@@ -225,6 +226,8 @@ def test_a_small_suite_writes_every_output_from_one_store_and_reruns_nothing(tmp
         assert int(row["budget"]) == 66 and int(row["dim"]) == 22
     text = (out / "results.md").read_text()
     assert "budget: 3 × dim evaluations per run (66 evaluations)" in text
+    assert_section(text)
+    assert_record(json.loads((out / "provenance.json").read_text()))
     assert "[`paper`](paper/results.md)" in text
     assert "[`paper-admissible`](paper-admissible/results.md)" in text
     assert first["table"] in text and "| optimiser | mean rank | paper | paper-admissible |" in text
@@ -233,6 +236,7 @@ def test_a_small_suite_writes_every_output_from_one_store_and_reruns_nothing(tmp
     for problem in TWO:
         page = (out / problem / "results.md").read_text()
         assert "budget: 3 × dim = 66 evaluations per run (dim 22)" in page
+        assert_section(page)
         header = next(ln for ln in page.splitlines() if ln.startswith("| optimiser |"))
         assert header.endswith("| feasible |"), header
         for label in ("random", "cmaes"):
