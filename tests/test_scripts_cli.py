@@ -301,9 +301,16 @@ def test_the_committed_tables_do_not_depend_on_the_machine_and_timings_are_ignor
             "compare", [*flags, "--workers", workers, "--out", str(tmp_path / name)]
         )
         assert code == 0, stderr
-    for name in ("results.md", "results.csv", "convergence.png", "ecdf.png"):
+    for name in ("results.csv", "convergence.png", "ecdf.png"):
         assert (tmp_path / "serial" / name).read_bytes() == (tmp_path / "pool" / name).read_bytes()
-    assert "wall time /" not in (tmp_path / "serial" / "results.md").read_text()
+    # results.md: the same tables; its provenance differs in the command line alone
+    serial, pool = ((tmp_path / n / "results.md").read_text() for n in ("serial", "pool"))
+    (tables, prov), (pool_tables, pool_prov) = (t.split("## Provenance") for t in (serial, pool))
+    assert tables == pool_tables
+    assert [ln for ln in prov.splitlines() if not ln.startswith("- command:")] == [
+        ln for ln in pool_prov.splitlines() if not ln.startswith("- command:")
+    ]
+    assert "wall time /" not in serial
     assert "wall_time" not in (tmp_path / "serial" / "results.csv").read_text()
     timings = (tmp_path / "serial" / "timings.md").read_text()
     assert "| aca | 2 |" in timings and "wall time" in timings
