@@ -8,10 +8,12 @@ import contextlib
 import dataclasses
 import io
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
 import pytest
+from provenance_check import assert_record
 
 from mount_env import problems
 from mount_env.benchmark import best_known as bk
@@ -34,8 +36,9 @@ ENTRY_KEYS = {
     "wall_time_s",
     "mount_env_version",
     "command",
+    "provenance",
 }
-"""The documented format of a problem's entry in results/best_known.json."""
+"""The documented format of a problem's entry in mount_env/problems/data/best_known.json."""
 QUIET = ["--workers", "1", "--no-progress"]
 
 
@@ -84,8 +87,10 @@ def test_the_default_problems_are_every_problem_with_its_own_entry():
 
 
 def test_the_budget_table_holds_the_budgets_of_the_committed_best_knowns():
-    """A rerun of ``best_known.py`` searches at the budgets behind results/best_known.json."""
-    entries = json.loads((ROOT / "results" / "best_known.json").read_text(encoding="utf-8"))
+    """A rerun of ``best_known.py`` searches at the budgets behind the committed best knowns."""
+    entries = json.loads(
+        (ROOT / "mount_env" / "problems" / "data" / "best_known.json").read_text(encoding="utf-8")
+    )
     for name, budget in bk.BUDGETS.items():
         assert entries[name]["budget_per_start"] == budget, name
     for name in bk.BUDGETS:
@@ -152,6 +157,8 @@ def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scr
         assert entry["command"] == (
             f"python experiments/best_known.py --problem {name} --budget 120 --starts 2"
         )
+        argv = [*flags, *QUIET, "--out", str(out)]
+        assert_record(entry["provenance"], "python experiments/best_known.py " + shlex.join(argv))
         assert f"best known on {name}: {entry['value']:.6g} µm" in stdout
     # A rerun executes nothing; one more start runs only that start.
     code, _, stderr = _main([*flags, *QUIET, "--out", str(out)])
@@ -228,3 +235,36 @@ def test_the_report_reads_a_hand_built_entry(tmp_path):
     path.write_text(json.dumps({"i4-car": {**entry, "design": [0.1, 0.2]}}))
     with pytest.raises(ValueError, match=r"entry 'i4-car' has a design of shape \(2,\)"):
         bk.best_known_report(path=path)
+
+
+# --- where the files go ------------------------------------------------------------------------
+
+
+def test_the_default_search_keeps_its_runs_and_report_out_of_the_package(tmp_path, monkeypatch):
+    """The best-known file is package data; a store or report beside it would ship in a wheel."""
+    package = Path(bk.__file__).resolve().parents[1]
+    assert bk.BEST_KNOWN_PATH.is_relative_to(package)
+    settings = bk.parse_args(["--problem", "i4-car"])
+    assert settings.out == bk.BEST_KNOWN_PATH
+    for path in (bk.results_folder(settings.out), settings.report_path):
+        assert not path.is_relative_to(package), path
+    assert bk.results_folder(settings.out) == bk.RESULTS_DIR
+    assert settings.report_path == bk.REPORT_PATH
+    monkeypatch.chdir(package / "problems")  # the same file by a relative path is the same
+    assert bk.results_folder(Path("data") / bk.BEST_KNOWN_PATH.name) == bk.RESULTS_DIR
+    other = tmp_path / "bk.json"  # any other --out keeps its runs and report beside it
+    assert bk.results_folder(other) == tmp_path
+    assert bk.parse_args(["--out", str(other)]).report_path.parent.parent == tmp_path
+
+
+def test_the_problems_read_the_package_data_that_best_known_py_writes():
+    from mount_env.problems import suite
+
+    assert Path(str(suite.BEST_KNOWN_RESOURCE)).resolve() == bk.BEST_KNOWN_PATH
+    entries = json.loads(bk.BEST_KNOWN_PATH.read_text(encoding="utf-8"))
+    for name in problems.available().usable():
+        key = bk.ENV_OF_PROBLEM.get(name, name)
+        if key in entries:
+            best = problems.get(name).best_known
+            assert best is not None, name
+            assert best.value == entries[key].get("value", entries[key].get("D_um")), name

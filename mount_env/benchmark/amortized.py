@@ -920,7 +920,9 @@ def verify(folder: Path) -> tuple[bool, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
+    args = list(sys.argv[1:] if argv is None else argv, "experiments/amortized.py")
     if "--verify" in args:
         return verify_main(args, AmortizedSettings().out, verify)
-    return script_main(parse_args, run, lambda results: results["table"] + "\n", argv)
+    return script_main(
+        parse_args, run, lambda results: results["table"] + "\n", argv, "experiments/amortized.py"
+    )

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from . import provenance
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
@@ -30,11 +31,13 @@ from .jobs import (
     execute_in,
     execution_of,
     execution_settings,
+    invoked_as,
     job_dim,
     open_output,
     optimizer_label,
     out_path,
     positive_flag,
+    result_provenance,
 )
 from .report import (
     markdown_table,
@@ -86,7 +89,9 @@ runs take most of the time and grow with the square of the budget."""
 SUITE_EXTRA_CONFIGURATIONS = ("cmaes(bipop=True)",)
 """Configurations the suite runs besides every registered optimiser with its defaults (each only
 when its optimiser offers the option)."""
-BEST_KNOWN_PATH = Path(__file__).resolve().parents[2] / "results" / "best_known.json"
+BEST_KNOWN_PATH = Path(__file__).resolve().parents[1] / "problems" / "data" / "best_known.json"
+"""The best-known file in the source tree, where ``experiments/best_known.py`` writes: package
+data (``mount_env.problems.suite.BEST_KNOWN_RESOURCE`` reads it), so an installed wheel has it."""
 TARGET_MARGIN = 0.01
 """A run succeeds when its best D is within 1 % of the best known D."""
 
@@ -420,7 +425,9 @@ def _write_reports(
         "![ecdf](ecdf.png)",
         "",
     ]
-    atomic_write_text(out / "results.md", "\n".join(header))
+    prov = result_provenance()
+    atomic_write_text(out / "results.md", "\n".join(header) + "\n" + provenance.markdown(prov))
+    write_provenance(out, prov)
     constants = {
         "env_id": settings.env_id or settings.problem,
         "budget": settings.budget,
@@ -654,8 +661,17 @@ DATA_PROFILE_TAU = 1e-2
 the random-design median to the best known."""
 
 
+def write_provenance(out: Path, prov: Mapping[str, Any]) -> None:
+    """``provenance.json`` beside a results.md: how the tables were made, for
+    :func:`provenance.compare` to say whether a rerun may be asked to agree exactly."""
+    atomic_write_text(out / "provenance.json", json.dumps(prov, indent=2) + "\n")
+
+
 def _problem_section(
-    settings: SuiteSettings, problem_name: str, records: list[dict[str, Any]]
+    settings: SuiteSettings,
+    problem_name: str,
+    records: list[dict[str, Any]],
+    prov: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One problem's report in ``OUT/<problem>/``: the one-target table (with the share of runs
     that found a feasible design), its convergence plot and its ECDF; what the suite needs."""
@@ -714,6 +730,8 @@ def _problem_section(
     if best_known is not None and easy > best_known * (1.0 + TARGET_MARGIN):
         plot_ecdf(folder / "ecdf.png", records, target_ladder(best_known, easy), budget, unit=unit)
         lines += ["![ecdf](ecdf.png)", ""]
+    if prov is not None:
+        lines += [provenance.markdown(prov)]
     atomic_write_text(folder / "results.md", "\n".join(lines))
     return {
         "problem": problem,
@@ -762,7 +780,8 @@ def _write_suite_reports(settings: SuiteSettings, records: list[dict[str, Any]])
     out = settings.out
     by_problem = {p: [r for r in records if r["problem"] == p] for p in settings.problems}
     records = [r for runs in by_problem.values() for r in runs]  # the problems' order
-    sections = {p: _problem_section(settings, p, runs) for p, runs in by_problem.items()}
+    prov = result_provenance()
+    sections = {p: _problem_section(settings, p, runs, prov) for p, runs in by_problem.items()}
     dims = {p: s["problem"].dim for p, s in sections.items()}
     left_out = {p: why for p, s in sections.items() if (why := _suite_left_out(s))}
     counted = [p for p in settings.problems if p not in left_out]
@@ -828,7 +847,8 @@ def _write_suite_reports(settings: SuiteSettings, records: list[dict[str, Any]])
             (out / name).unlink(missing_ok=True)  # a stale plot would belie the text
 
     header = _suite_markdown(settings, sections, ranks, counted, left_out, figures)
-    atomic_write_text(out / "results.md", header)
+    atomic_write_text(out / "results.md", header + "\n\n" + provenance.markdown(prov))
+    write_provenance(out, prov)
     write_grouped_csv(
         out / "results.csv",
         [
@@ -1263,16 +1283,17 @@ def parse_args(
 def main(argv: list[str] | None = None) -> int:
     try:
         settings = parse_args(argv)
-        if isinstance(settings, VerifySettings):
-            agrees, text = verify(settings)
-            print(text, end="")
-            return 0 if agrees else 1
-        if isinstance(settings, SuiteSettings):
-            result = run_suite(settings)
-            print(result["table"], end="")
-            print(f"tables and plots: {settings.out / 'results.md'}", file=sys.stderr)
-            return 0
-        result = run(settings)
+        with invoked_as("experiments/compare.py", argv):
+            if isinstance(settings, VerifySettings):
+                agrees, text = verify(settings)
+                print(text, end="")
+                return 0 if agrees else 1
+            if isinstance(settings, SuiteSettings):
+                result = run_suite(settings)
+                print(result["table"], end="")
+                print(f"tables and plots: {settings.out / 'results.md'}", file=sys.stderr)
+                return 0
+            result = run(settings)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from . import provenance
 from .comparison import BEST_KNOWN_PATH, _version, load_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
@@ -40,6 +41,7 @@ from .jobs import (
     open_output,
     out_path,
     positive_flag,
+    result_provenance,
     script_main,
 )
 from .report import plot_convergence, regroup, simple_markdown_table
@@ -413,7 +415,8 @@ def _report(
         five_tables,
         headline,
     )
-    atomic_write_text(out / "paper.md", text)
+    prov = result_provenance()
+    atomic_write_text(out / "paper.md", text.rstrip("\n") + "\n\n" + provenance.markdown(prov))
     return {
         "ran": report.ran,
         "skipped": report.skipped,
@@ -462,7 +465,7 @@ def headline_table(facts: Facts, five: Mapping[str, Sequence[Mapping[str, Any]]]
     if facts.best_known_um is not None:
         rows.append(
             [
-                "best known (long CMA-ES search, results/best_known.json)",
+                "best known (long CMA-ES search, mount_env/problems/data/best_known.json)",
                 f"{facts.best_known_um:.2f}",
             ]
         )
@@ -492,7 +495,8 @@ def why_they_differ(facts: Facts) -> str:
         starts = facts.best_known.get("all_starts_D_um") or [facts.best_known_um]
         best_known = (
             f" The best D known for this model is {facts.best_known_um:.2f} µm: a long CMA-ES "
-            f"search (`results/best_known.json`) ended there from {len(starts)} start(s), all "
+            "search (`mount_env/problems/data/best_known.json`) ended there from "
+            f"{len(starts)} start(s), all "
             f"within {max(starts) - min(starts):.4f} µm of each other."
         )
     return (
@@ -773,4 +777,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    return script_main(lambda _: settings, run, lambda result: result["headline"], argv)
+    return script_main(
+        lambda _: settings,
+        run,
+        lambda result: result["headline"],
+        argv,
+        "experiments/reproduce_paper.py",
+    )
