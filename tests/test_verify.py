@@ -256,6 +256,12 @@ def test_verify_reruns_a_committed_suite_agrees_and_catches_a_changed_number(tmp
     )
     assert code == 0, err
     (committed / "runs.jsonl").unlink()  # a committed folder has no store
+    # As committed before results carried provenance: tolerance mode, since nothing says where
+    # the numbers were made.
+    (committed / "provenance.json").unlink()
+    for md in committed.rglob("results.md"):
+        text = md.read_text(encoding="utf-8")
+        md.write_text(text.split("## Provenance", 1)[0], encoding="utf-8")
     before = _digest(committed)
     verify = ["--verify", str(committed), "--verify-out", str(rerun), *flags]
 
