@@ -131,9 +131,10 @@ def test_amortized_end_to_end(tmp_path: Path) -> None:
     out = settings.out
     for name in ("results.md", "results.json", "value_vs_budget.png", "runs.jsonl"):
         assert (out / name).is_file(), name
+    paths = A.policy_paths(settings)
     for algo in ("ppo", "sac"):
-        assert (out / "policies" / f"{algo}.zip").is_file()
-        meta = json.loads((out / "policies" / f"{algo}.json").read_text())
+        assert paths[algo].is_file()
+        meta = json.loads(paths[algo].with_suffix(".json").read_text())
         assert meta["evaluations"] >= TINY_AMORTIZED["train_steps"][algo]
     saved = json.loads((out / "results.json").read_text())
     assert len(saved["engines"]) == 2
@@ -152,7 +153,7 @@ def test_amortized_end_to_end(tmp_path: Path) -> None:
     # the zero-shot design is the saved policy's deterministic action on the engine's observation
     from stable_baselines3 import PPO
 
-    model = PPO.load(out / "policies" / "ppo.zip", device="cpu")
+    model = PPO.load(paths["ppo"], device="cpu")
     env = gym.make(A.ENV_ID, **settings.env_kwargs)
     for row in saved["engines"]:
         obs, _ = env.reset(seed=row["engine_seed"])
@@ -165,11 +166,11 @@ def test_amortized_end_to_end(tmp_path: Path) -> None:
 
     # a rerun loads the policies and skips every stored run: same store, same results
     store_before = (out / "runs.jsonl").read_bytes()
-    zip_mtime = (out / "policies" / "ppo.zip").stat().st_mtime_ns
+    zip_mtime = paths["ppo"].stat().st_mtime_ns
     json_before = (out / "results.json").read_text()
     _run_quiet(A.run, settings)
     assert (out / "runs.jsonl").read_bytes() == store_before
-    assert (out / "policies" / "ppo.zip").stat().st_mtime_ns == zip_mtime
+    assert paths["ppo"].stat().st_mtime_ns == zip_mtime
     assert (out / "results.json").read_text() == json_before
 
     # a torn last line is set aside and its run redone, to the same record
@@ -195,6 +196,10 @@ def test_amortized_retrains_when_the_training_settings_change(tmp_path: Path) ->
     again = A.train_or_load(folder, "ppo", {"a": 1}, make, 64, 0, options)
     other = A.train_or_load(folder, "ppo", {"a": 2}, make, 64, 0, options)
     assert not first.loaded and again.loaded and not other.loaded
+    # another identity, or other steps or seed, is saved beside it: the first is still there
+    shorter = A.train_or_load(folder, "ppo", {"a": 1}, make, 32, 0, options)
+    assert not shorter.loaded and len({first.path, other.path, shorter.path}) == 3
+    assert A.train_or_load(folder, "ppo", {"a": 1}, make, 64, 0, options).loaded
     obs = np.zeros(8, dtype=np.float32)
     np.testing.assert_array_equal(A.predict(first, obs), A.predict(again, obs))
 
@@ -208,7 +213,9 @@ def test_refinement_end_to_end(tmp_path: Path) -> None:
     out = settings.out
     for name in ("results.md", "results.json", "value_vs_budget.png", "runs.jsonl"):
         assert (out / name).is_file(), name
-    assert (out / "policies" / "ppo.zip").is_file()
+    policy = R.policy_paths(settings)["ppo"]
+    assert policy.is_file()
+    assert sorted((out / "policies").iterdir()) == sorted([policy, policy.with_suffix(".json")])
     saved = json.loads((out / "results.json").read_text())
     problem = problems.get(settings.problem)
     _check_design_entries(saved, lambda entry: problem)
@@ -222,7 +229,7 @@ def test_refinement_end_to_end(tmp_path: Path) -> None:
     env = gym.make(R.ENV_ID, **settings.env_kwargs)
     from stable_baselines3 import PPO
 
-    model = PPO.load(out / "policies" / "ppo.zip", device="cpu")
+    model = PPO.load(policy, device="cpu")
     for row in saved["starts"]:
         obs, info = env.reset(seed=row["start_seed"])
         assert saved["designs"][row["start"]["design_index"]]["design"] == info["design"].tolist()
@@ -236,11 +243,11 @@ def test_refinement_end_to_end(tmp_path: Path) -> None:
             assert all(A.rank_key(c) <= A.rank_key(row["start"]) for c in cells)
 
     store_before = (out / "runs.jsonl").read_bytes()
-    zip_mtime = (out / "policies" / "ppo.zip").stat().st_mtime_ns
+    zip_mtime = policy.stat().st_mtime_ns
     json_before = (out / "results.json").read_text()
     _run_quiet(R.run, settings)
     assert (out / "runs.jsonl").read_bytes() == store_before
-    assert (out / "policies" / "ppo.zip").stat().st_mtime_ns == zip_mtime
+    assert policy.stat().st_mtime_ns == zip_mtime
     assert (out / "results.json").read_text() == json_before
 
 
@@ -399,6 +406,10 @@ def test_bad_settings_name_the_field(cls, field: str, value: Any, needle: str) -
         (R.main, ["--max-step", "3"], "--max-step must be"),
         (R.main, ["--budget-multiples", "0"], "--budget-multiples"),
         (R.main, ["--test-starts", "0"], "--test-starts"),
+        (R.main, ["--train-steps", "ppo=10,ppo=20"], "--train-steps: 'ppo' given twice"),
+        (A.main, ["--train-steps", "ppo=10,sac=5,ppo=20"], "--train-steps: 'ppo' given twice"),
+        (R.main, ["--out", "results/refinement"], "pass --update"),
+        (A.main, ["--out", "results/amortized"], "pass --update"),
     ],
 )
 def test_scripts_exit_2_naming_the_flag(main, argv: list[str], needle: str) -> None:
@@ -425,6 +436,48 @@ def test_an_empty_out_flag_exits_2_before_anything_is_written(
     assert stop.value.code == 2
     assert "--out" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("folder", ["amortized", "amortized-cars", "refinement"])
+def test_a_rerun_with_the_committed_settings_finds_the_committed_policies(folder: str) -> None:
+    """The committed policies are named by their identity: a rerun of the committed command
+    (its settings, read back from results.json) loads them instead of training again."""
+    root = Path(__file__).resolve().parents[1] / "results" / folder
+    if not (root / "results.json").is_file():
+        pytest.skip(f"results/{folder} is not committed")
+    saved = json.loads((root / "results.json").read_text(encoding="utf-8"))["settings"]
+    if folder == "refinement":
+        settings: Any = R.RefinementSettings(
+            problem=saved["problem"],
+            steps=saved["steps"],
+            max_step=saved["max_step"],
+            train_steps=saved["train_steps"],
+            algorithm_options=saved["algorithm_options"],
+            n_envs=saved["n_envs"],
+            train_seed=saved["train_seed"],
+            reward=saved["reward"],
+            out=root,
+        )
+        paths = R.policy_paths(settings)
+    else:
+        settings = A.AmortizedSettings(
+            problems=tuple(saved["problems"]),
+            algorithms=tuple(saved["algorithms"]),
+            train_steps=saved["train_steps"],
+            algorithm_options=saved["algorithm_options"],
+            n_envs=saved["n_envs"],
+            train_seed=saved["train_seed"],
+            reward=saved["reward"],
+            out=root,
+        )
+        paths = A.policy_paths(settings)
+    for algorithm, path in paths.items():
+        assert path.is_file(), f"{algorithm}: {path} missing"
+        meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+        assert meta["identity"]["train_steps"] == saved["train_steps"][algorithm]
+    assert sorted(p.name for p in (root / "policies").iterdir()) == sorted(
+        name for p in paths.values() for name in (p.name, p.with_suffix(".json").name)
+    )
 
 
 def test_the_committed_results_re_evaluate():

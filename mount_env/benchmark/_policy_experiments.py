@@ -25,6 +25,7 @@ import numpy as np
 
 from ..problems import Problem
 from .jobs import out_path
+from .outputs import add_update_flag, resolve_out
 from .report import _figure, _save, simple_markdown_table
 from .store import RunStore, StoreError, atomic_output, atomic_write_text
 
@@ -410,6 +411,20 @@ def _build_model(algorithm: str, venv: Any, seed: int, options: Mapping[str, Any
     )
 
 
+def policy_stem(algorithm: str, identity: Mapping[str, Any], steps: int, seed: int) -> str:
+    """The file name (without suffix) of a saved policy: its algorithm, training steps, seed and
+    a digest of everything else it was trained on, so that two identities never share a file and
+    a run with other settings never overwrites another's policy."""
+    return f"{algorithm}-{int(steps)}steps-seed{int(seed)}-{_hash(identity)[:12]}"
+
+
+def policy_path(settings: Any, algorithm: str, identity: Mapping[str, Any]) -> Path:
+    """Where :func:`train_policies` keeps ``algorithm``'s policy trained on ``identity``."""
+    steps, seed = settings.train_steps[algorithm], settings.train_seed
+    stem = policy_stem(algorithm, _jsonable(identity), steps, seed)
+    return Path(settings.out) / "policies" / f"{stem}.zip"
+
+
 def train_or_load(
     folder: Path,
     algorithm: str,
@@ -420,11 +435,12 @@ def train_or_load(
     options: Mapping[str, Any],
     reward: str = "log",
 ) -> TrainedPolicy:
-    """The policy ``folder/<algorithm>.zip`` if its JSON says it was trained on ``identity``;
-    otherwise train it (``steps`` environment steps on ``make_venv()``, SB3 seeded with ``seed``)
-    and save both atomically."""
-    zip_path, meta_path = folder / f"{algorithm}.zip", folder / f"{algorithm}.json"
+    """The policy ``folder/<stem>.zip`` (:func:`policy_stem`) if its JSON says it was trained on
+    ``identity``; otherwise train it (``steps`` environment steps on ``make_venv()``, SB3 seeded
+    with ``seed``) and save both atomically under that name."""
     identity = _jsonable(identity)
+    stem = policy_stem(algorithm, identity, steps, seed)
+    zip_path, meta_path = folder / f"{stem}.zip", folder / f"{stem}.json"
     cls = _model_class(algorithm)
     if zip_path.is_file() and meta_path.is_file():
         try:
@@ -592,11 +608,18 @@ def parse_mapping(text: str, flag: str) -> dict[str, int]:
     for item in filter(None, (part.strip() for part in text.split(","))):
         name, sep, value = item.partition("=")
         try:
-            out[name.strip()] = int(value)
+            number = int(value)
         except ValueError:
             sep = ""
         if not sep:
             raise ValueError(f"{flag}: expected NAME=INTEGER items, got {item!r}")
+        name = name.strip()
+        if name in out:  # the last one would silently win
+            raise ValueError(
+                f"{flag}: {name!r} given twice ({name}={out[name]}, {name}={number}); give each "
+                "name once"
+            )
+        out[name] = number
     return out
 
 
@@ -882,10 +905,23 @@ def add_training_flags(parser: argparse.ArgumentParser, default: Any, example: s
 
 
 def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
-    """--reward, --out and --no-progress."""
+    """--reward, --out, --update and --no-progress."""
     parser.add_argument("--reward", choices=REWARDS, default=default.reward)
-    parser.add_argument("--out", type=out_path, default=default.out)
+    parser.add_argument(
+        "--out",
+        type=out_path,
+        default=None,
+        help=f"output folder (default {default.out}, which git ignores; committed results "
+        "such as results/... need --update)",
+    )
+    add_update_flag(parser)
     parser.add_argument("--no-progress", action="store_true")
+
+
+def checked_out(args: argparse.Namespace, default: Any) -> Path:
+    """``--out`` (default: the settings' own), refused if it holds committed results without
+    ``--update`` (:func:`~mount_env.benchmark.outputs.resolve_out`)."""
+    return resolve_out(args.out, default.out, args.update)
 
 
 def baseline_fields(

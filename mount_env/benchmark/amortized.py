@@ -65,6 +65,7 @@ from ._policy_experiments import (
     best_at_budgets,
     break_even,
     check_baseline_fields,
+    checked_out,
     check_baseline_record,
     check_output_fields,
     check_training_fields,
@@ -77,6 +78,7 @@ from ._policy_experiments import (
     median_runs_by_budget,
     parse_ints,
     parse_mapping,
+    policy_path,
     predict,
     quantile,
     rank_key,
@@ -91,6 +93,7 @@ from ._policy_experiments import (
 )
 from ._policy_experiments import train_policies as shared_train_policies
 from .jobs import feasible_trace, script_main
+from .outputs import default_out
 from .report import simple_markdown_table
 from .store import RunStore
 
@@ -178,7 +181,7 @@ class AmortizedSettings:
     baselines: tuple[str, ...] = BASELINES
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     reward: str = "log"
-    out: Path = Path("results/amortized")
+    out: Path = default_out("amortized")
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -316,6 +319,14 @@ def run_baseline(
 
 def _training_identity(settings: AmortizedSettings, algorithm: str) -> dict[str, Any]:
     return training_identity(settings, "amortized", algorithm)
+
+
+def policy_paths(settings: Any) -> dict[str, Path]:
+    """Where each trained policy is saved: keyed by its identity, so other settings use another file."""
+    return {
+        algorithm: policy_path(settings, algorithm, _training_identity(settings, algorithm))
+        for algorithm in settings.algorithms
+    }
 
 
 def train_policies(settings: AmortizedSettings) -> dict[str, TrainedPolicy]:
@@ -814,7 +825,7 @@ def parse_args(argv: list[str] | None = None) -> AmortizedSettings:
         baselines=csv_names(args.baselines),
         baseline_seeds=tuple(range(args.baseline_seeds)),
         reward=args.reward,
-        out=args.out,
+        out=checked_out(args, default),
         progress=not args.no_progress,
     )
 

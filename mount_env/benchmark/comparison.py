@@ -48,6 +48,7 @@ from .report import (
 )
 from .stats import summarize, target_ladder
 from .store import atomic_write_text
+from .outputs import add_update_flag, default_out, resolve_out
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -68,10 +69,12 @@ __all__ = [
 ]
 
 DEFAULT_ENV = "mount_env/EngineMount-v0"
-DEFAULT_OUT = Path("results/compare")
-"""Where a one-target comparison (``--env`` or ``--problem``) writes by default."""
-DEFAULT_SUITE_OUT = Path("results/suite")
-"""Where the suite comparison writes by default."""
+DEFAULT_OUT = default_out("compare")
+"""Where a one-target comparison (``--env`` or ``--problem``) writes by default (git-ignored; the
+committed one is results/compare, rewritten only with ``--out results/compare --update``)."""
+DEFAULT_SUITE_OUT = default_out("suite")
+"""Where the suite comparison writes by default (git-ignored; the committed suite is
+results/suite, rewritten only with ``--out results/suite --update``)."""
 DEFAULT_BUDGET = 2000
 """Evaluations per run of a one-target comparison, unless ``--budget``/``--budget-per-dim``."""
 DEFAULT_BUDGET_PER_DIM = 20
@@ -1108,8 +1111,10 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
         type=out_path,
         default=None,
         help="folder for runs.jsonl, results.md/.csv, timings.md/.csv and the plots (default "
-        f"{DEFAULT_SUITE_OUT} for the suite, {DEFAULT_OUT} with --env or --problem)",
+        f"{DEFAULT_SUITE_OUT} for the suite, {DEFAULT_OUT} with --env or --problem; committed "
+        "results such as results/suite need --update)",
     )
+    add_update_flag(parser)
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     suite = args.env is None and args.problem is None
@@ -1123,7 +1128,7 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
             problems=names,
             budget=budget,
             seeds=seeds,
-            out=DEFAULT_SUITE_OUT if args.out is None else args.out,
+            out=resolve_out(args.out, DEFAULT_SUITE_OUT, args.update),
             **execution,
         )
         configs = _suite_optimizer_list(args.optimizers, names, budget)
@@ -1138,7 +1143,7 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
         budget=evaluations,
         seeds=seeds,
         env_id=env_id,
-        out=DEFAULT_OUT if args.out is None else args.out,
+        out=resolve_out(args.out, DEFAULT_OUT, args.update),
         problem=problem,
         budget_per_dim=budget.per_dim,
         **execution,

@@ -2,7 +2,7 @@
 issue 5): Figs 6–10 and Table 4.
 
     python experiments/reproduce_paper.py [--budget 2000] [--seeds 3] [--runs 5]
-        [--out results/paper] [--workers N] [--scheduler tcp://HOST:PORT] [--connect-timeout 10]
+        [--out out/paper] [--update] [--workers N] [--scheduler tcp://HOST:PORT] [--connect-timeout 10]
         [--worker-timeout 60] [--fresh] [--no-progress]
 
 1. D of the five Table 4 designs under this model (docs/model.md), beside the paper's reported D.
@@ -41,6 +41,7 @@ from .jobs import (
     positive_flag,
     script_main,
 )
+from .outputs import add_update_flag, default_out, resolve_out
 from .report import plot_convergence, regroup, simple_markdown_table
 from .store import atomic_write_text
 
@@ -66,7 +67,8 @@ class Settings:
     budget: int = 2000
     seeds: int = 3
     runs: int = 5
-    out: Path = Path("results/paper")
+    out: Path = default_out("paper")
+    """Git-ignored by default; the committed reproduction is results/paper (``--update``)."""
     workers: int = 1
     scheduler: str | None = None
     fresh: bool = False
@@ -641,15 +643,17 @@ def parse_args(argv: list[str] | None = None) -> Settings:
         "--out",
         type=out_path,
         default=defaults.out,
-        help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out})",
+        help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out}; "
+        "committed results such as results/paper need --update)",
     )
+    add_update_flag(parser)
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     return Settings(
         budget=positive_flag("--budget", args.budget),
         seeds=positive_flag("--seeds", args.seeds),
         runs=positive_flag("--runs", args.runs),
-        out=args.out,
+        out=resolve_out(args.out, defaults.out, args.update),
         **execution_settings(args),
     )
 

@@ -53,6 +53,7 @@ from ._policy_experiments import (
     best_at_budgets,
     break_even,
     check_baseline_fields,
+    checked_out,
     check_output_fields,
     check_training_fields,
     csv_names,
@@ -64,6 +65,7 @@ from ._policy_experiments import (
     median_runs_by_budget,
     parse_ints,
     parse_mapping,
+    policy_path,
     predict,
     quantile,
     rank_key,
@@ -77,6 +79,7 @@ from ._policy_experiments import (
 )
 from ._policy_experiments import train_policies as shared_train_policies
 from .jobs import feasible_trace, script_main
+from .outputs import default_out
 from .report import simple_markdown_table
 from .store import RunStore
 
@@ -132,7 +135,7 @@ class RefinementSettings:
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     cmaes_sigma0: float = 0.1
     reward: str = "log"
-    out: Path = Path("results/refinement")
+    out: Path = default_out("refinement")
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -333,6 +336,14 @@ def run_baselines(
 def _training_identity(settings: RefinementSettings, algorithm: str) -> dict[str, Any]:
     extra = {"steps": settings.steps, "max_step": float(settings.max_step)}
     return training_identity(settings, "refinement", algorithm, **extra)
+
+
+def policy_paths(settings: Any) -> dict[str, Path]:
+    """Where the trained policy is saved: keyed by its identity, so other settings use another file."""
+    return {
+        algorithm: policy_path(settings, algorithm, _training_identity(settings, algorithm))
+        for algorithm in settings.algorithms
+    }
 
 
 def train_policies(settings: RefinementSettings) -> dict[str, TrainedPolicy]:
@@ -652,7 +663,7 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
         baseline_seeds=tuple(range(args.baseline_seeds)),
         cmaes_sigma0=args.cmaes_sigma0,
         reward=args.reward,
-        out=args.out,
+        out=checked_out(args, default),
         progress=not args.no_progress,
     )
 
