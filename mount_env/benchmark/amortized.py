@@ -65,10 +65,10 @@ from ._policy_experiments import (
     best_at_budgets,
     break_even,
     check_baseline_fields,
-    checked_out,
     check_baseline_record,
     check_output_fields,
     check_training_fields,
+    checked_out,
     csv_names,
     evaluate_design,
     held_out_instances,
@@ -155,6 +155,10 @@ def _default_options() -> dict[str, dict[str, Any]]:
     return {name: {} for name in ALGORITHM_DEFAULTS}
 
 
+DEFAULT_OUT = default_out("amortized")
+"""The default ``--out``, which git ignores; the committed results/amortized needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class AmortizedSettings:
     """Everything the amortised-design experiment depends on (validated; ValueError names the
@@ -181,7 +185,7 @@ class AmortizedSettings:
     baselines: tuple[str, ...] = BASELINES
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     reward: str = "log"
-    out: Path = default_out("amortized")
+    out: Path = DEFAULT_OUT
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -322,10 +326,10 @@ def _training_identity(settings: AmortizedSettings, algorithm: str) -> dict[str,
 
 
 def policy_paths(settings: Any) -> dict[str, Path]:
-    """Where each trained policy is saved: keyed by its identity, so other settings use another file."""
+    """Where each policy is saved: named by its identity, so other settings use other files."""
     return {
-        algorithm: policy_path(settings, algorithm, _training_identity(settings, algorithm))
-        for algorithm in settings.algorithms
+        name: policy_path(settings, name, _training_identity(settings, name))
+        for name in settings.algorithms
     }
 
 

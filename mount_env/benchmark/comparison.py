@@ -36,6 +36,7 @@ from .jobs import (
     out_path,
     positive_flag,
 )
+from .outputs import add_update_flag, default_out, resolve_out
 from .report import (
     markdown_table,
     plot_convergence,
@@ -48,7 +49,6 @@ from .report import (
 )
 from .stats import summarize, target_ladder
 from .store import atomic_write_text
-from .outputs import add_update_flag, default_out, resolve_out
 
 __all__ = [
     "DEFAULT_BUDGET",

@@ -2,8 +2,8 @@
 issue 5): Figs 6–10 and Table 4.
 
     python experiments/reproduce_paper.py [--budget 2000] [--seeds 3] [--runs 5]
-        [--out out/paper] [--update] [--workers N] [--scheduler tcp://HOST:PORT] [--connect-timeout 10]
-        [--worker-timeout 60] [--fresh] [--no-progress]
+        [--out out/paper] [--update] [--workers N] [--scheduler tcp://HOST:PORT]
+        [--connect-timeout 10] [--worker-timeout 60] [--fresh] [--no-progress]
 
 1. D of the five Table 4 designs under this model (docs/model.md), beside the paper's reported D.
 2. The P_c × P_m sweep of ``aca`` (seeds 0..S-1 per cell): one convergence plot per P_c (Figs 6–9).
@@ -60,6 +60,10 @@ TRANSIENT_SECONDS = 1.0
 """Length of the from-rest RK45 run that shows how transients change D."""
 
 
+DEFAULT_OUT = default_out("paper")
+"""The default ``--out``, which git ignores; the committed results/paper needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class Settings:
     """What one reproduction runs and where: the command line's flags, checked."""
@@ -67,8 +71,7 @@ class Settings:
     budget: int = 2000
     seeds: int = 3
     runs: int = 5
-    out: Path = default_out("paper")
-    """Git-ignored by default; the committed reproduction is results/paper (``--update``)."""
+    out: Path = DEFAULT_OUT
     workers: int = 1
     scheduler: str | None = None
     fresh: bool = False

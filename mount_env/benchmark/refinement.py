@@ -53,9 +53,9 @@ from ._policy_experiments import (
     best_at_budgets,
     break_even,
     check_baseline_fields,
-    checked_out,
     check_output_fields,
     check_training_fields,
+    checked_out,
     csv_names,
     evaluate_design,
     held_out_instances,
@@ -110,6 +110,10 @@ def _default_options() -> dict[str, dict[str, Any]]:
     return {"ppo": {}}
 
 
+DEFAULT_OUT = default_out("refinement")
+"""The default ``--out``, which git ignores; the committed results/refinement needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class RefinementSettings:
     """Everything the refinement experiment depends on (validated; ValueError names the field).
@@ -135,7 +139,7 @@ class RefinementSettings:
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     cmaes_sigma0: float = 0.1
     reward: str = "log"
-    out: Path = default_out("refinement")
+    out: Path = DEFAULT_OUT
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -339,10 +343,10 @@ def _training_identity(settings: RefinementSettings, algorithm: str) -> dict[str
 
 
 def policy_paths(settings: Any) -> dict[str, Path]:
-    """Where the trained policy is saved: keyed by its identity, so other settings use another file."""
+    """Where the policy is saved: named by its identity, so other settings use another file."""
     return {
-        algorithm: policy_path(settings, algorithm, _training_identity(settings, algorithm))
-        for algorithm in settings.algorithms
+        name: policy_path(settings, name, _training_identity(settings, name))
+        for name in settings.algorithms
     }
 
 
