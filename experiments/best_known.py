@@ -1,13 +1,14 @@
 """A long multi-start search for the best known value of every problem, of some, or of an env.
 
     python experiments/best_known.py [--problem NAME ...] [--env mount_env/EngineMount-v0]
-        [--budget N] [--starts 8] [--report] [--out results/best_known.json] [--workers N]
-        [--scheduler tcp://HOST:PORT]
+        [--budget N] [--starts 8] [--report] [--out results/best_known.json] [--force]
+        [--workers N] [--scheduler tcp://HOST:PORT]
 
 Without --env or --problem: every registered problem but `paper` (whose best known is the
-entry of its environment, --env mount_env/EngineMount-v0), each with its own budget. Resumable
-through best_known_runs.jsonl beside --out. The logic is mount_env.benchmark.best_known; see
---help for every flag.
+entry of its environment, --env mount_env/EngineMount-v0), each with its own budget. A stored
+entry is replaced only by a better one (or with --force). Resumable through
+best_known_runs.jsonl beside --out (new runs go to out/best_known/ while --out is committed).
+The logic is mount_env.benchmark.best_known; see --help for every flag.
 """
 
 import sys

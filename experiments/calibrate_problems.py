@@ -1,7 +1,7 @@
 """Calibrate the limits of the constrained problems: does each limit mean something?
 
     python experiments/calibrate_problems.py [--problems i4-car,i3-car,...] [--random 5000]
-        [--budget 3000] [--seeds 2] [--out results/problems]
+        [--budget 3000] [--seeds 2] [--out out/problems] [--update]
 
 Per problem it measures, and writes to ``calibration.json`` and ``calibration.md`` in ``--out``:
 
@@ -19,7 +19,6 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,7 +26,11 @@ import numpy as np
 import optimizers
 from mount_env import problems
 from mount_env.benchmark.best_known import REPORT_NAME, best_known_report, write_report
+from mount_env.benchmark.jobs import out_path
+from mount_env.benchmark.outputs import add_update_flag, default_out, resolve_out
 from mount_env.problems.core import Problem
+
+DEFAULT_OUT = default_out("problems")
 
 DEFAULT_PROBLEMS = ("paper-admissible", "i4-car", "i3-car", "v6-60", "i4-car-robust")
 RANDOM_SEED = 2
@@ -139,7 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--random", type=int, default=5000, help="uniform random designs")
     parser.add_argument("--budget", type=int, default=3000, help="evaluations per CMA-ES run")
     parser.add_argument("--seeds", type=int, default=2, help="CMA-ES runs of each kind")
-    parser.add_argument("--out", type=Path, default=Path("results/problems"))
+    parser.add_argument(
+        "--out",
+        type=out_path,
+        default=DEFAULT_OUT,
+        help=f"output folder (default {DEFAULT_OUT}, git-ignored; the committed results/problems "
+        "needs --update)",
+    )
+    add_update_flag(parser)
     parser.add_argument(
         "--best-known",
         action="store_true",
@@ -147,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         "mount_env.benchmark.best_known.best_known_report, as best_known.py --report)",
     )
     args = parser.parse_args(argv)
+    try:
+        args.out = resolve_out(args.out, DEFAULT_OUT, args.update)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     if args.best_known:
         names = [n for n in args.problems.split(",") if n]
         try:

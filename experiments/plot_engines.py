@@ -1,6 +1,6 @@
 """An engine preset's cylinder-pressure cycle and its excitation spectrum in half orders, as PNGs.
 
-    python experiments/plot_engines.py [--engine i4-car] [--out results/engines]
+    python experiments/plot_engines.py [--engine i4-car] [--out out/engines] [--update]
 
 Writes ``<out>/<engine>-pressure.png``: cylinder pressure (bar) over crank angle from firing
 TDC, the preset's samples and the model's pressure, their trigonometric interpolant truncated at
@@ -21,11 +21,13 @@ import numpy as np
 
 from mount_env import ENGINES
 from mount_env.benchmark.jobs import out_path
+from mount_env.benchmark.outputs import add_update_flag, default_out, resolve_out
 from mount_env.benchmark.store import atomic_output
 from mount_env.excitation import force_spectrum
 
 DEFAULT_ENGINE = "i4-car"
-DEFAULT_OUT = Path("results/engines")
+DEFAULT_OUT = default_out("engines")
+"""Git-ignored; the committed pictures in results/engines are rewritten with ``--update``."""
 _COMPONENTS = (("x", "F_x"), ("y", "F_y"), ("z", "F_z"))
 
 
@@ -120,9 +122,18 @@ def main(argv: list[str] | None = None) -> int:
         f"{DEFAULT_ENGINE}); one of {', '.join(ENGINES)}",
     )
     parser.add_argument(
-        "--out", type=out_path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
+        "--out",
+        type=out_path,
+        default=DEFAULT_OUT,
+        help=f"output folder (default {DEFAULT_OUT}; the committed results/engines needs --update)",
     )
+    add_update_flag(parser)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        args.out = resolve_out(args.out, DEFAULT_OUT, args.update)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     if args.engine not in ENGINES:
         print(
             f"error: --engine {args.engine!r} is not a preset; known: {', '.join(ENGINES)}",

@@ -27,8 +27,10 @@ Conventions (shared with :mod:`.refinement`):
 
 Everything is resumable: baseline runs are appended to ``out/runs.jsonl`` through a
 :class:`~.store.RunStore` (a rerun skips the finished ones) and a trained policy is kept in
-``out/policies/<algorithm>.zip`` with the JSON of what it was trained on (a rerun with the same
-settings loads it instead of training again).
+``out/policies/<algorithm>-<steps>steps-seed<seed>-<digest>.zip`` with the JSON of what it was
+trained on (:func:`policy_paths`; a rerun with the same settings loads it instead of training
+again, and other settings never overwrite it). ``out`` defaults to the git-ignored
+``out/amortized``; the command line refuses a folder of committed results without ``--update``.
 """
 
 from __future__ import annotations

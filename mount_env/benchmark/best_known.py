@@ -2,7 +2,7 @@
 design becomes the reference value of the problems and of the paper's environment.
 
     python experiments/best_known.py [--problem NAME ...] [--env ENV_ID] [--budget N]
-        [--starts 8] [--report] [--out results/best_known.json] [--workers N]
+        [--starts 8] [--report] [--out results/best_known.json] [--force] [--workers N]
         [--scheduler tcp://HOST:PORT] [--connect-timeout 10] [--worker-timeout 60] [--fresh]
 
 Without ``--env`` or ``--problem`` it searches every problem of :func:`default_problems` (every
@@ -14,10 +14,19 @@ paper`` is its environment), with :data:`ENV_BUDGET` evaluations per start by de
 Each start is an IPOP-CMA-ES run (restarts with growing population) with its own seed; the best
 design becomes the entry in the JSON file: keyed by env id (``D_um``), or by problem name
 (``value`` in the problem's unit, the best **feasible** design, constrained runs through pycma's
-augmented Lagrangian), with the command that reproduces it and how well the starts agree. The runs
-are kept in best_known_runs.jsonl beside the JSON file, so an interrupted search resumes; each
-target's entry is written as soon as its starts are done. ``--report`` then writes
-``problems/best_known_report.json`` beside the JSON file (:func:`best_known_report`).
+augmented Lagrangian), with the command that reproduces it and how well the starts agree. Each
+target's entry is written as soon as its starts are done.
+
+A best known only gets better: an entry already in the file is replaced only by a lower value
+(or with ``--force``); otherwise it is kept and the output says so. A short search therefore
+cannot raise the targets of every later comparison.
+
+The runs are kept in best_known_runs.jsonl beside the JSON file, so an interrupted search resumes.
+When the JSON file holds committed results (the default, :data:`BEST_KNOWN_PATH`), its committed
+runs are read but new runs go to the git-ignored :data:`SCRATCH_OUT`; the runs behind an entry
+that is written are then added to the committed store, so that the entry's command finds them.
+``--report`` then writes ``problems/best_known_report.json`` beside the JSON file
+(:func:`best_known_report`).
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ from .jobs import (
     ENV_PROBLEMS,
     JobSpec,
     add_execution_arguments,
+    check_record,
     execute_in,
     execution_of,
     execution_settings,
@@ -46,7 +56,8 @@ from .jobs import (
     positive_flag,
     script_main,
 )
-from .store import atomic_write_text
+from .outputs import committed_reason, default_out
+from .store import RunStore, atomic_write_text
 
 __all__ = [
     "BUDGETS",
@@ -71,6 +82,8 @@ REPORT_NAME = "best_known_report.json"
 REPORT_PATH = BEST_KNOWN_PATH.parent / "problems" / REPORT_NAME
 """Where the report of the committed best-known file goes (``<out folder>/problems/``)."""
 SCRIPT = "python experiments/best_known.py"
+SCRATCH_OUT = default_out("best_known")
+"""Where the new runs of a search go when the best-known file holds committed results."""
 DEFAULT_STARTS = 8
 ENV_BUDGET = 40_000
 """Evaluations per start on an environment (the paper's: all 8 starts agree to 0.0014 µm)."""
@@ -153,6 +166,8 @@ class BestKnownSettings:
     progress: bool = True
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+    force: bool = False
+    """Replace an entry even by a worse one (``--force``); otherwise only a better one does."""
 
     @property
     def report_path(self) -> Path:
@@ -300,8 +315,51 @@ def _check_report_path(path: Path) -> None:
         raise ValueError(f"--report: {path} is a folder, so the report cannot be written there")
 
 
+def _committed_runs(path: Path, specs: list[JobSpec]) -> list[dict[str, Any]]:
+    """The valid records of ``specs`` in the committed store ``path``, read without repairing it
+    (a bad line is skipped: its run is simply redone in the scratch store)."""
+    if not path.is_file():
+        return []
+    wanted = {spec.key for spec in specs}
+    found: dict[str, dict[str, Any]] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            record = json.loads(line)
+            check_record(record)
+        except ValueError:
+            continue
+        if record["key"] in wanted:
+            found.setdefault(record["key"], record)
+    return list(found.values())
+
+
+def _value_of(entry: dict[str, Any] | None) -> float | None:
+    if not isinstance(entry, dict):
+        return None
+    return float(entry["value"] if "value" in entry else entry["D_um"])
+
+
+def _verdict(name: str, old: dict | None, new: dict, unit: str, force: bool) -> tuple[bool, str]:
+    """(write the new entry?, what to say): only a lower value replaces a stored one, unless
+    ``force``."""
+    before, after = _value_of(old), _value_of(new)
+    assert after is not None
+    if before is None:
+        return True, ""
+    if after < before:
+        return True, f"; replaces the stored {before:.6g} {unit}"
+    if force:
+        return True, f"; replaces the better stored {before:.6g} {unit} (--force)"
+    how = "equals" if after == before else "is worse than"
+    return False, (
+        f"; kept the stored entry of {name}: this result {how} its {before:.6g} {unit} "
+        "(a best known only gets better; --force replaces it)"
+    )
+
+
 def run(settings: BestKnownSettings) -> list[str]:
-    """Run the missing starts of every target, updating its entry as soon as it is done.
+    """Run the missing starts of every target, updating its entry as soon as it is done (only
+    to a better value, unless ``force``).
 
     The JSON file and the report path are checked first; the run store (and with it the JSON
     file, which is re-read before each update so that other entries are kept) stays locked for
@@ -315,21 +373,31 @@ def run(settings: BestKnownSettings) -> list[str]:
         _check_report_path(settings.report_path)
     version = _version()
     execution = execution_of(settings)
+    committed = RunStore(out.parent / STORE_NAME, validate=check_record)
+    protected = bool(committed_reason(out) or committed_reason(committed.path))
+    folder = SCRATCH_OUT if protected else out.parent
     lines = []
-    with open_output(out.parent, "--out", store_name=STORE_NAME) as store:
-        if execution.pop("fresh") and store.path.exists():
-            store.path.unlink()  # once, not per target
+    with open_output(folder, "--out", store_name=STORE_NAME) as store:
+        fresh = execution.pop("fresh")
+        if fresh and store.path.exists():
+            store.path.unlink()  # once, not per target; a committed store is never deleted
         for target in settings.targets:
             specs = [target.spec(seed, version) for seed in range(settings.starts)]
+            if protected and not fresh:
+                have = store.load()
+                store.extend(
+                    r for r in _committed_runs(committed.path, specs) if r["key"] not in have
+                )
             report = execute_in(store, specs, description=f"best known {target.name}", **execution)
             records = list(report.records)
             entries = _checked_out(out)  # re-read: keep every other entry
             if target.env_id:
                 entry = _env_entry(target, settings.starts, records)
                 best = min(records, key=lambda r: r["best_value"])
-                lines.append(
+                line = (
                     f"best known D on {target.env_id}: {entry['D_um']:.4f} µm (seed {best['seed']})"
                 )
+                unit = "µm"
             else:
                 unit = problems.get(target.name).unit
                 entry = _problem_entry(target, unit, settings.starts, records)
@@ -339,13 +407,22 @@ def run(settings: BestKnownSettings) -> list[str]:
                 best = min(
                     (r for r in records if r["feasible_found"]), key=lambda r: r["best_value"]
                 )
-                lines.append(
+                line = (
                     f"best known on {target.name}: {entry['value']:.6g} {unit} "
                     f"(seed {best['seed']}; {entry['feasible_starts']}/{len(records)} starts "
                     f"feasible, worst {entry['agreement']['worst']:.6g})"
                 )
+            write, note = _verdict(
+                target.name, entries.get(target.name), entry, unit, settings.force
+            )
+            lines.append(line + note)
+            if not write:
+                continue
             entries[target.name] = entry
             atomic_write_text(out, json.dumps(entries, indent=2) + "\n")
+            if protected:  # the committed entry's command must find its runs in the committed store
+                known = {r["key"] for r in _committed_runs(committed.path, specs)}
+                committed.extend(r for r in records if r["key"] not in known)
         if settings.report:
             rows = best_known_report(path=out)
             write_report(rows, settings.report_path)
@@ -424,6 +501,12 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
         help=f"after the search, write problems/{REPORT_NAME} beside --out: per problem its "
         "value, feasibility, rigid-body modes and variables at bounds",
     )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a stored entry even by a worse result (default: a stored best known is "
+        "replaced only by a better one, and kept otherwise)",
+    )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     execution = execution_settings(args)
@@ -434,6 +517,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings:
         starts=starts,
         out=args.out,
         report=args.report,
+        force=args.force,
         **execution,
     )
 

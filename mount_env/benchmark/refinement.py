@@ -19,7 +19,8 @@ peaks): it competes at every budget, and the budgets count the evaluations after
 
 The order of designs, the median run, the break-even budget and the amortisation (training
 evaluations / (break-even − K)) are those of :mod:`.amortized`. Runs are resumable the same way:
-``out/runs.jsonl`` and ``out/policies/``.
+``out/runs.jsonl`` and ``out/policies/`` (:func:`policy_paths`), ``out`` by default the
+git-ignored ``out/refinement``.
 """
 
 from __future__ import annotations
