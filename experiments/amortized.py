@@ -3,12 +3,13 @@ per-engine CMA-ES and random search on held-out engines.
 
     python experiments/amortized.py [--problems i4-car | --problems cars] [--algorithms ppo,sac]
         [--train-steps ppo=200000,sac=50000] [--n-envs 16] [--train-seed 0] [--test-engines 20]
-        [--budgets 1,10,30,100,300,1000,3000] [--baseline-seeds 3] [--out out/amortized] [--update]
+        [--budgets 1,10,30,100,300,1000,3000] [--baseline-seeds 3] [--out out/amortized]
+        [--update]
 
 Baseline runs are kept in OUT/runs.jsonl and trained policies in OUT/policies/ (named by what
-they were trained on); a rerun skips and loads them. The default OUT is git-ignored; the
-committed results/amortized is rewritten only with --out results/amortized --update. Writes OUT/results.md, OUT/results.json and OUT/value_vs_budget.png. See
-mount_env/benchmark/amortized.py for the definitions (median run, break-even, amortisation).
+they were trained on); a rerun skips and loads them. Writes OUT/results.md, OUT/results.json and
+OUT/value_vs_budget.png. The default OUT is git-ignored; the committed results/amortized is
+rewritten only with --out results/amortized --update. See mount_env/benchmark/amortized.py for the definitions (median run, break-even, amortisation).
 """
 
 import sys

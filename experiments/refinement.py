@@ -6,9 +6,10 @@ CMA-ES and Powell started from the same designs.
         [--budget-multiples 1,2,5,10,30] [--baseline-seeds 3] [--out out/refinement] [--update]
 
 Baseline runs are kept in OUT/runs.jsonl and the trained policy in OUT/policies/ (named by what
-it was trained on); a rerun skips and loads them. The default OUT is git-ignored; the committed
-results/refinement is rewritten only with --out results/refinement --update. Writes OUT/results.md, OUT/results.json and OUT/value_vs_budget.png. See
-mount_env/benchmark/refinement.py for the definitions.
+it was trained on); a rerun skips and loads them. Writes OUT/results.md, OUT/results.json and
+OUT/value_vs_budget.png. The default OUT is git-ignored; the committed results/refinement is
+rewritten only with --out results/refinement --update. See mount_env/benchmark/refinement.py for
+the definitions.
 """
 
 import sys
