@@ -9,7 +9,8 @@ per-engine CMA-ES and random search on held-out engines.
 Baseline runs are kept in OUT/runs.jsonl and trained policies in OUT/policies/ (named by what
 they were trained on); a rerun skips and loads them. Writes OUT/results.md, OUT/results.json and
 OUT/value_vs_budget.png. The default OUT is git-ignored; the committed results/amortized is
-rewritten only with --out results/amortized --update. See mount_env/benchmark/amortized.py for the definitions (median run, break-even, amortisation).
+rewritten only with --out results/amortized --update. See mount_env/benchmark/amortized.py for
+the definitions (median run, break-even, amortisation).
 """
 
 import sys

@@ -9,8 +9,8 @@
 Without --env or --problem it runs the suite (every registered problem, or --problems) into
 out/suite; with one of them, one target into out/compare (both git-ignored; the committed
 results/suite and results/compare are rewritten only with --out results/... --update).
-Finished runs are kept in OUT/runs.jsonl; a rerun skips them. The committed tables (results.md/.csv, the plots) depend only
-on the runs; wall times go to timings.md/.csv. See --help for every flag.
+Finished runs are kept in OUT/runs.jsonl; a rerun skips them. The tables (results.md/.csv, the
+plots) depend only on the runs; wall times go to timings.md/.csv. See --help for every flag.
 """
 
 import sys
