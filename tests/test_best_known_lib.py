@@ -161,12 +161,66 @@ def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scr
     code, _, stderr = _main([*more, *QUIET, "--out", str(out)])
     assert code == 0 and stderr.count("1 run(s) executed, 2 skipped") == 2, stderr
     assert len(store.read_text().splitlines()) == 6
-    assert json.loads(out.read_text())["loose-a"]["starts"] == 3
+    # the entry changes only if the third start beat the first two; --force takes the search's
+    runs = [json.loads(line) for line in store.read_text().splitlines()]
+    third = next(r for r in runs if r["problem"] == "loose-a" and r["seed"] == 2)
+    better = third["feasible_found"] and third["best_value"] < entries["loose-a"]["value"]
+    assert json.loads(out.read_text())["loose-a"]["starts"] == (3 if better else 2)
+    code, stdout, stderr = _main([*more, *QUIET, "--force", "--out", str(out)])
+    assert code == 0 and json.loads(out.read_text())["loose-a"]["starts"] == 3, stderr
     # --fresh starts over once, not once per problem: both problems' runs stay.
     code, _, stderr = _main([*flags, *QUIET, "--fresh", "--out", str(out)])
     assert code == 0, stderr
     kept = [json.loads(line)["problem"] for line in store.read_text().splitlines()]
     assert sorted(kept) == ["loose-a", "loose-a", "loose-b", "loose-b"]
+
+
+def test_a_worse_search_keeps_the_stored_entry_and_force_replaces_it(tmp_path, scratch_registry):
+    """A best known only gets better: a short search cannot raise the stored value (issue 18)."""
+    problems.register(_loose("loose-k"))
+    out = tmp_path / "best_known.json"
+    flags = ["--problem", "loose-k", "--budget", "60", "--starts", "1", *QUIET, "--out", str(out)]
+    code, stdout, stderr = _main(flags)
+    assert code == 0, stderr
+    found = json.loads(out.read_text())["loose-k"]
+    # A stored entry better than this search: kept byte for byte, and the output says so.
+    out.write_text(json.dumps({"loose-k": {**found, "value": found["value"] / 2}}))
+    text = out.read_text()
+    code, stdout, stderr = _main(flags)
+    assert code == 0 and out.read_text() == text, stderr
+    assert "kept the stored entry of loose-k" in stdout and "--force replaces it" in stdout
+    # --force replaces it; a worse stored entry is replaced without it.
+    code, stdout, _ = _main([*flags, "--force"])
+    assert code == 0 and json.loads(out.read_text())["loose-k"] == found
+    assert "(--force)" in stdout
+    out.write_text(json.dumps({"loose-k": {**found, "value": found["value"] * 2}}))
+    code, stdout, _ = _main(flags)
+    assert code == 0 and json.loads(out.read_text())["loose-k"] == found
+    assert "replaces the stored" in stdout
+
+
+def test_a_committed_best_known_file_gets_no_runs_from_a_search_that_is_not_better(
+    tmp_path, scratch_registry, monkeypatch
+):
+    """With --out a committed file, new runs go to the git-ignored scratch store, and the
+    committed store gains the runs of an entry only when that entry is written."""
+    problems.register(_loose("loose-c"))
+    folder = tmp_path / "committed"
+    folder.mkdir()
+    out, store = folder / "best_known.json", folder / bk.STORE_NAME
+    monkeypatch.setattr(bk, "committed_reason", lambda path: "a test says so")
+    monkeypatch.chdir(tmp_path)
+    flags = ["--problem", "loose-c", "--budget", "60", "--starts", "1", *QUIET, "--out", str(out)]
+    code, _, stderr = _main(flags)  # no entry yet: written, and its run added to the store
+    assert code == 0, stderr
+    assert len(store.read_text().splitlines()) == 1
+    scratch = tmp_path / bk.SCRATCH_OUT / bk.STORE_NAME
+    assert scratch.is_file()
+    code, _, stderr = _main([*flags[:5], "2", *flags[6:]])  # one more start, found in the store
+    assert code == 0 and "1 run(s) executed, 1 skipped" in stderr, stderr
+    entry = json.loads(out.read_text())["loose-c"]
+    written = entry["starts"] == 2
+    assert len(store.read_text().splitlines()) == (2 if written else 1)
 
 
 def test_the_report_flag_writes_a_row_per_problem_entry(tmp_path, scratch_registry):

@@ -315,6 +315,7 @@ def test_the_committed_tables_do_not_depend_on_the_machine_and_timings_are_ignor
             "results/compare/timings.csv",
             "results/compare/runs.jsonl.lock",
             "results/compare/runs.rejected.jsonl",
+            "out/compare/results.md",  # every script's default output
         ):
             ignored = subprocess.run([git, "check-ignore", "-q", path], cwd=ROOT)
             assert ignored.returncode == 0, f"{path} is not git-ignored"

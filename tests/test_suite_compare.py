@@ -123,7 +123,7 @@ def test_the_default_is_the_whole_suite_with_a_per_dimension_budget():
         "i4-car-robust",
     )
     assert settings.budget == Budget(per_dim=DEFAULT_BUDGET_PER_DIM)
-    assert settings.out == Path("results/suite") and settings.seeds == 5
+    assert settings.out == Path("out/suite") and settings.seeds == 5  # git-ignored
     assert settings.budget_of("v6-60") == DEFAULT_BUDGET_PER_DIM * 42
     names = [comparison.parse_optimizer_list(c)[0][0] for c in settings.optimizers]
     assert set(names) == set(optimizers.available())  # every usable optimiser, RL ones too
@@ -136,7 +136,7 @@ def test_the_default_is_the_whole_suite_with_a_per_dimension_budget():
 def test_one_target_modes_keep_their_budget_and_folder_and_take_a_per_dim_budget():
     env = parse_args(["--env", "mount_env/EngineMount-v0"])
     assert isinstance(env, ComparisonSettings)
-    assert (env.budget, env.out, env.budget_per_dim) == (2000, Path("results/compare"), None)
+    assert (env.budget, env.out, env.budget_per_dim) == (2000, Path("out/compare"), None)
     one = parse_args(["--problem", "i4-car", "--budget-per-dim", "10", "--optimizers", "random"])
     assert isinstance(one, ComparisonSettings)
     assert (one.budget, one.budget_per_dim, one.problem) == (310, 10, "i4-car")

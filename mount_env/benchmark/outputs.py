@@ -64,7 +64,16 @@ def tracked_files(path: str | Path) -> list[str]:
     path = Path(path).absolute()
     try:
         listed = subprocess.run(
-            ["git", "-C", str(_existing_ancestor(path)), "ls-files", "-z", "--", str(path)],
+            [
+                "git",
+                "-C",
+                str(_existing_ancestor(path)),
+                "ls-files",
+                "-z",
+                "--full-name",
+                "--",
+                str(path),
+            ],
             capture_output=True,
             timeout=30,
             check=False,
