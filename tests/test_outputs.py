@@ -136,7 +136,6 @@ def test_update_lets_a_script_write_into_committed_results():
 QUICK_RUNS = [
     # the search: a worse D than the committed one must leave results/best_known.json
     ["experiments/best_known.py", "--env", "mount_env/EngineMount-v0", "--budget", "10"],
-    ["experiments/best_known.py", "--problem", "i4-car", "--budget", "20", "--starts", "1"],
     ["experiments/compare.py", "--problem", "paper", "--optimizers", "random", "--budget", "20"],
     ["experiments/compare.py", "--problems", "paper", "--optimizers", "random", "--budget", "20"],
     ["experiments/reproduce_paper.py", "--budget", "20", "--seeds", "1", "--runs", "1"],

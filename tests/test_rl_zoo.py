@@ -161,13 +161,18 @@ def test_the_readme_shows_the_ppo_command_with_the_shipped_file():
     assert conf == "mount_env.hyperparams.ppo"
     assert command[command.index("--env") + 1] == "mount_env/EngineMount-v0"
     assert command[command.index("--gym-packages") + 1] == "mount_env"
+    # rl-zoo3 logs to ./logs unless -f says otherwise: the README sends it to git-ignored out/
+    assert Path(command[command.index("-f") + 1]).parts[0] == "out"
 
 
 @needs_zoo
 @pytest.mark.timeout(320)
 def test_the_readme_command_trains_and_saves_a_model(tmp_path):
-    _train([*_readme_command(), "-n", "128", "-f", str(tmp_path), "--seed", "0"], tmp_path)
-    run = tmp_path / "ppo" / "mount_env-EngineMount-v0_1"
+    command = _readme_command()
+    _train([*command, "-n", "128", "--seed", "0"], tmp_path)  # its own -f, from tmp_path
+    # everything it wrote is under its -f folder in out/ (git-ignored), no logs/ beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    run = tmp_path / command[command.index("-f") + 1] / "ppo" / "mount_env-EngineMount-v0_1"
     model = sb3.PPO.load(run / "mount_env-EngineMount-v0.zip", device="cpu")
     assert model.n_envs == 16 and model.n_steps == 64 and model.batch_size == 256
     assert model.num_timesteps == 16 * 64  # one rollout: at least -n 128 steps
