@@ -504,3 +504,25 @@ def test_the_committed_results_re_evaluate():
     refined = json.loads(refinement.read_text(encoding="utf-8"))
     problem = problems.get(refined["problem"])
     _check_design_entries(refined, lambda entry: problem)
+
+
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["ppo", "sac", "td3"]), st.integers(1, 10**6)),
+        min_size=1,
+        max_size=5,
+    )
+)
+def test_train_steps_take_each_algorithm_once(items: list[tuple[str, int]]) -> None:
+    """``ppo=10,ppo=20`` must not silently keep the last value (issue 18): a repeated name is
+    refused, naming it; distinct names parse to exactly what was written."""
+    from mount_env.benchmark._policy_experiments import parse_mapping
+
+    text = ",".join(f"{name}={steps}" for name, steps in items)
+    names = [name for name, _ in items]
+    repeated = next((n for i, n in enumerate(names) if n in names[:i]), None)
+    if repeated is None:
+        assert parse_mapping(text, "--train-steps") == dict(items)
+    else:
+        with pytest.raises(ValueError, match=f"--train-steps: '{repeated}' given twice"):
+            parse_mapping(text, "--train-steps")
