@@ -342,8 +342,7 @@ def _value_of(entry: dict[str, Any] | None) -> float | None:
 def _verdict(name: str, old: dict | None, new: dict, unit: str, force: bool) -> tuple[bool, str]:
     """(write the new entry?, what to say): only a lower value replaces a stored one, unless
     ``force``."""
-    before, after = _value_of(old), _value_of(new)
-    assert after is not None
+    before, after = _value_of(old), float(new["value"] if "value" in new else new["D_um"])
     if before is None:
         return True, ""
     if after < before:
