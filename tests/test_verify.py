@@ -350,7 +350,9 @@ def test_check_best_known_catches_a_moved_value_and_an_infeasible_design():
 def test_best_known_verify_re_evaluates_the_stored_designs(tmp_path):
     from mount_env.benchmark import best_known
 
-    stored = json.loads((ROOT / "mount_env" / "problems" / "data" / "best_known.json").read_text(encoding="utf-8"))
+    stored = json.loads(
+        (ROOT / "mount_env" / "problems" / "data" / "best_known.json").read_text(encoding="utf-8")
+    )
     path = tmp_path / "best_known.json"
     entries = {k: stored[k] for k in ("i4-car", "mount_env/EngineMount-v0")}
     path.write_text(json.dumps(entries), encoding="utf-8")

@@ -27,8 +27,10 @@ Conventions (shared with :mod:`.refinement`):
 
 Everything is resumable: baseline runs are appended to ``out/runs.jsonl`` through a
 :class:`~.store.RunStore` (a rerun skips the finished ones) and a trained policy is kept in
-``out/policies/<algorithm>.zip`` with the JSON of what it was trained on (a rerun with the same
-settings loads it instead of training again).
+``out/policies/<algorithm>-<steps>steps-seed<seed>-<digest>.zip`` with the JSON of what it was
+trained on (:func:`policy_paths`; a rerun with the same settings loads it instead of training
+again, and other settings never overwrite it). ``out`` defaults to the git-ignored
+``out/amortized``; the command line refuses a folder of committed results without ``--update``.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ from ._policy_experiments import (
     check_baseline_record,
     check_output_fields,
     check_training_fields,
+    checked_out,
     csv_names,
     evaluate_design,
     held_out_instances,
@@ -78,6 +81,7 @@ from ._policy_experiments import (
     median_runs_by_budget,
     parse_ints,
     parse_mapping,
+    policy_path,
     predict,
     quantile,
     rank_key,
@@ -93,6 +97,7 @@ from ._policy_experiments import (
 )
 from ._policy_experiments import train_policies as shared_train_policies
 from .jobs import feasible_trace, script_main
+from .outputs import default_out
 from .report import simple_markdown_table
 from .store import RunStore
 
@@ -154,6 +159,10 @@ def _default_options() -> dict[str, dict[str, Any]]:
     return {name: {} for name in ALGORITHM_DEFAULTS}
 
 
+DEFAULT_OUT = default_out("amortized")
+"""The default ``--out``, which git ignores; the committed results/amortized needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class AmortizedSettings:
     """Everything the amortised-design experiment depends on (validated; ValueError names the
@@ -180,7 +189,7 @@ class AmortizedSettings:
     baselines: tuple[str, ...] = BASELINES
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     reward: str = "log"
-    out: Path = Path("results/amortized")
+    out: Path = DEFAULT_OUT
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -318,6 +327,14 @@ def run_baseline(
 
 def _training_identity(settings: AmortizedSettings, algorithm: str) -> dict[str, Any]:
     return training_identity(settings, "amortized", algorithm)
+
+
+def policy_paths(settings: Any) -> dict[str, Path]:
+    """Where each policy is saved: named by its identity, so other settings use other files."""
+    return {
+        name: policy_path(settings, name, _training_identity(settings, name))
+        for name in settings.algorithms
+    }
 
 
 def train_policies(settings: AmortizedSettings) -> dict[str, TrainedPolicy]:
@@ -816,7 +833,7 @@ def parse_args(argv: list[str] | None = None) -> AmortizedSettings:
         baselines=csv_names(args.baselines),
         baseline_seeds=tuple(range(args.baseline_seeds)),
         reward=args.reward,
-        out=args.out,
+        out=checked_out(args, default),
         progress=not args.no_progress,
     )
 

@@ -2,8 +2,8 @@
 issue 5): Figs 6–10 and Table 4.
 
     python experiments/reproduce_paper.py [--budget 2000] [--seeds 3] [--runs 5]
-        [--out results/paper] [--workers N] [--scheduler tcp://HOST:PORT] [--connect-timeout 10]
-        [--worker-timeout 60] [--fresh] [--no-progress]
+        [--out out/paper] [--update] [--workers N] [--scheduler tcp://HOST:PORT]
+        [--connect-timeout 10] [--worker-timeout 60] [--fresh] [--no-progress]
 
 1. D of the five Table 4 designs under this model (docs/model.md), beside the paper's reported D.
 2. The P_c × P_m sweep of ``aca`` (seeds 0..S-1 per cell): one convergence plot per P_c (Figs 6–9).
@@ -44,6 +44,7 @@ from .jobs import (
     result_provenance,
     script_main,
 )
+from .outputs import add_update_flag, default_out, resolve_out
 from .report import plot_convergence, regroup, simple_markdown_table
 from .store import atomic_write_text
 from .verify import PAPER_ROUNDING, Tolerances
@@ -63,6 +64,10 @@ TRANSIENT_SECONDS = 1.0
 """Length of the from-rest RK45 run that shows how transients change D."""
 
 
+DEFAULT_OUT = default_out("paper")
+"""The default ``--out``, which git ignores; the committed results/paper needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class Settings:
     """What one reproduction runs and where: the command line's flags, checked."""
@@ -70,7 +75,7 @@ class Settings:
     budget: int = 2000
     seeds: int = 3
     runs: int = 5
-    out: Path = Path("results/paper")
+    out: Path = DEFAULT_OUT
     workers: int = 1
     scheduler: str | None = None
     fresh: bool = False
@@ -647,8 +652,10 @@ def parse_args(argv: list[str] | None = None) -> Settings | VerifySettings:
         "--out",
         type=out_path,
         default=None,
-        help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out})",
+        help=f"output folder for runs.jsonl, paper.md and the plots (default {defaults.out}; "
+        "committed results such as results/paper need --update)",
     )
+    add_update_flag(parser)
     parser.add_argument(
         "--verify",
         type=out_path,
@@ -677,7 +684,7 @@ def parse_args(argv: list[str] | None = None) -> Settings | VerifySettings:
         budget=positive_flag("--budget", defaults.budget if args.budget is None else args.budget),
         seeds=positive_flag("--seeds", defaults.seeds if args.seeds is None else args.seeds),
         runs=positive_flag("--runs", defaults.runs if args.runs is None else args.runs),
-        out=defaults.out if args.out is None else args.out,
+        out=resolve_out(args.out, defaults.out, args.update),
         **execution,
     )
 

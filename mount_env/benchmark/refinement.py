@@ -19,7 +19,8 @@ peaks): it competes at every budget, and the budgets count the evaluations after
 
 The order of designs, the median run, the break-even budget and the amortisation (training
 evaluations / (break-even − K)) are those of :mod:`.amortized`. Runs are resumable the same way:
-``out/runs.jsonl`` and ``out/policies/``.
+``out/runs.jsonl`` and ``out/policies/`` (:func:`policy_paths`), ``out`` by default the
+git-ignored ``out/refinement``.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ from ._policy_experiments import (
     check_baseline_fields,
     check_output_fields,
     check_training_fields,
+    checked_out,
     csv_names,
     evaluate_design,
     held_out_instances,
@@ -65,6 +67,7 @@ from ._policy_experiments import (
     median_runs_by_budget,
     parse_ints,
     parse_mapping,
+    policy_path,
     predict,
     quantile,
     rank_key,
@@ -79,6 +82,7 @@ from ._policy_experiments import (
 )
 from ._policy_experiments import train_policies as shared_train_policies
 from .jobs import feasible_trace, script_main
+from .outputs import default_out
 from .report import simple_markdown_table
 from .store import RunStore
 
@@ -109,6 +113,10 @@ def _default_options() -> dict[str, dict[str, Any]]:
     return {"ppo": {}}
 
 
+DEFAULT_OUT = default_out("refinement")
+"""The default ``--out``, which git ignores; the committed results/refinement needs ``--update``."""
+
+
 @dataclass(frozen=True)
 class RefinementSettings:
     """Everything the refinement experiment depends on (validated; ValueError names the field).
@@ -134,7 +142,7 @@ class RefinementSettings:
     baseline_seeds: tuple[int, ...] = (0, 1, 2)
     cmaes_sigma0: float = 0.1
     reward: str = "log"
-    out: Path = Path("results/refinement")
+    out: Path = DEFAULT_OUT
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -335,6 +343,14 @@ def run_baselines(
 def _training_identity(settings: RefinementSettings, algorithm: str) -> dict[str, Any]:
     extra = {"steps": settings.steps, "max_step": float(settings.max_step)}
     return training_identity(settings, "refinement", algorithm, **extra)
+
+
+def policy_paths(settings: Any) -> dict[str, Path]:
+    """Where the policy is saved: named by its identity, so other settings use another file."""
+    return {
+        name: policy_path(settings, name, _training_identity(settings, name))
+        for name in settings.algorithms
+    }
 
 
 def train_policies(settings: RefinementSettings) -> dict[str, TrainedPolicy]:
@@ -654,7 +670,7 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
         baseline_seeds=tuple(range(args.baseline_seeds)),
         cmaes_sigma0=args.cmaes_sigma0,
         reward=args.reward,
-        out=args.out,
+        out=checked_out(args, default),
         progress=not args.no_progress,
     )
 
