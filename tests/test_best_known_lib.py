@@ -197,20 +197,24 @@ def test_a_worse_search_keeps_the_stored_entry_and_force_replaces_it(tmp_path, s
     assert code == 0 and out.read_text() == text, stderr
     assert "kept the stored entry of loose-k" in stdout and "--force replaces it" in stdout
     # --force replaces it; a worse stored entry is replaced without it.
+    def numbers(entry):  # the provenance names the command, which differs by --force
+        return {k: v for k, v in entry.items() if k != "provenance"}
+
     code, stdout, _ = _main([*flags, "--force"])
-    assert code == 0 and json.loads(out.read_text())["loose-k"] == found
+    assert code == 0 and numbers(json.loads(out.read_text())["loose-k"]) == numbers(found)
     assert "(--force)" in stdout
     out.write_text(json.dumps({"loose-k": {**found, "value": found["value"] * 2}}))
     code, stdout, _ = _main(flags)
-    assert code == 0 and json.loads(out.read_text())["loose-k"] == found
+    assert code == 0 and numbers(json.loads(out.read_text())["loose-k"]) == numbers(found)
     assert "replaces the stored" in stdout
 
 
 def test_a_committed_best_known_file_gets_no_runs_from_a_search_that_is_not_better(
     tmp_path, scratch_registry, monkeypatch
 ):
-    """With --out a committed file, new runs go to the git-ignored scratch store, and the
-    committed store gains the runs of an entry only when that entry is written."""
+    """With --out a committed file, new runs go to the git-ignored scratch store, nothing is
+    written without --update, and the committed store gains the runs of an entry only when that
+    entry is written."""
     problems.register(_loose("loose-c"))
     folder = tmp_path / "committed"
     folder.mkdir()
@@ -218,6 +222,10 @@ def test_a_committed_best_known_file_gets_no_runs_from_a_search_that_is_not_bett
     monkeypatch.setattr(bk, "committed_reason", lambda path: "a test says so")
     monkeypatch.chdir(tmp_path)
     flags = ["--problem", "loose-c", "--budget", "60", "--starts", "1", *QUIET, "--out", str(out)]
+    code, stdout, stderr = _main(flags)  # without --update: only says what it would store
+    assert code == 0 and "pass --update" in stdout, stderr
+    assert not out.exists() and not store.exists()
+    flags.append("--update")
     code, _, stderr = _main(flags)  # no entry yet: written, and its run added to the store
     assert code == 0, stderr
     assert len(store.read_text().splitlines()) == 1

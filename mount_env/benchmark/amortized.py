@@ -937,7 +937,7 @@ def verify(folder: Path) -> tuple[bool, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv, "experiments/amortized.py")
+    args = list(sys.argv[1:] if argv is None else argv)
     if "--verify" in args:
         return verify_main(args, AmortizedSettings().out, verify)
     return script_main(
