@@ -196,6 +196,7 @@ def test_a_worse_search_keeps_the_stored_entry_and_force_replaces_it(tmp_path, s
     code, stdout, stderr = _main(flags)
     assert code == 0 and out.read_text() == text, stderr
     assert "kept the stored entry of loose-k" in stdout and "--force replaces it" in stdout
+
     # --force replaces it; a worse stored entry is replaced without it.
     def numbers(entry):  # the provenance names the command, which differs by --force
         return {k: v for k, v in entry.items() if k != "provenance"}
