@@ -52,6 +52,29 @@ class BudgetExhausted(Exception):
     """Raised by the budget wrapper once the budget is spent; the runner catches it."""
 
 
+def _spending_counter(budget: int) -> Callable[..., int]:
+    """``charge(n)``: add n evaluations and return the total (``charge(0)`` reads it;
+    ``charge(n, check=True)`` only checks that n more would fit).
+
+    The count lives in this closure, not in an attribute, so that a plugin cannot reset or lower
+    it; more than ``budget`` in all is a RuntimeError.
+    """
+    spent = 0
+
+    def charge(n: int, check: bool = False) -> int:
+        nonlocal spent
+        if n < 0 or spent + n > budget:
+            raise RuntimeError(
+                f"the optimiser tampered with the budget: {spent + n} evaluations asked for, "
+                f"the budget is {budget}"
+            )
+        if not check:
+            spent += n
+        return spent
+
+    return charge
+
+
 # ---------------------------------------------------------------------------------------------
 # Options
 # ---------------------------------------------------------------------------------------------
@@ -232,7 +255,7 @@ class BudgetedObjective:
         self.budget = budget
         self.to_physical = to_physical
         self.point_dtype = point_dtype
-        self.evaluations = 0
+        self._charge = _spending_counter(budget)
         self.stopped = False
         self.failure: Exception | None = None
         self.best_value = math.inf
@@ -247,6 +270,18 @@ class BudgetedObjective:
         self.designs_from_steps = False
         self.best_design: np.ndarray | None = None
         self.to_normalized: Callable[[np.ndarray], np.ndarray] | None = None
+
+    @property
+    def evaluations(self) -> int:
+        """Rows evaluated so far; counted by the objective, so read-only."""
+        return self._charge(0)
+
+    @evaluations.setter
+    def evaluations(self, value: Any) -> None:
+        raise AttributeError(
+            f"BudgetedObjective.evaluations is counted by the objective and cannot be set "
+            f"(an optimiser tried to set it to {value!r})"
+        )
 
     @property
     def remaining(self) -> int:
@@ -382,6 +417,10 @@ class BudgetedObjective:
             return ConstrainedValues(np.empty(0), np.empty((0, m)), np.empty(0))
         fit = min(n, self.remaining)
         rows = X[:fit]
+        try:
+            self._charge(fit, check=True)  # before the objective runs: a tampered budget spends
+        except RuntimeError as exc:  # nothing
+            raise self._fail(exc) from None
         # copies both ways: the objective can alter neither the record nor the optimiser's state
         out = self._check_output(fn(rows.copy()), fit)
         self._record(rows, out)
@@ -396,7 +435,7 @@ class BudgetedObjective:
     def _record(self, X: np.ndarray, out: ConstrainedValues) -> None:
         values = out.penalized
         feasible = out.feasible
-        self.evaluations += len(values)
+        self._charge(len(values))
         self._values.append(values)
         self._objective_values.append(out.value)
         self._feasible.append(feasible)

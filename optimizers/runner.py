@@ -68,6 +68,9 @@ def _execute(
     env: Any = None,
 ) -> RunResult:
     rng = np.random.default_rng(seed)
+    # The count and the budget as the runner handed them over: what the plugin reports is checked
+    # against these after the run, since a plugin can rebind any attribute of the objective.
+    charge, budget = objective._charge, objective.budget
     optimizer = cls(dim=objective.dim, budget=objective.budget, rng=rng, **options)
     start = time.perf_counter()
     try:
@@ -84,6 +87,18 @@ def _execute(
     wall = time.perf_counter() - start
     if objective.failure is not None:  # raised, then swallowed by the plugin
         raise objective.failure
+    spent = charge(0)
+    if (
+        objective._charge is not charge
+        or objective.budget != budget
+        or objective.values.size != spent
+    ):
+        raise RuntimeError(
+            f"optimiser {cls.name!r} tampered with the objective's record: {spent} evaluations "
+            f"were counted on a budget of {budget}, the objective now holds "
+            f"{objective.values.size} values, a budget of {objective.budget!r} and a count of "
+            f"{objective.evaluations!r}"
+        )
     if objective.best_x is None:
         raise RuntimeError(f"optimiser {cls.name!r} finished without evaluating anything")
     best_x = objective.best_x
@@ -102,12 +117,12 @@ def _execute(
         best_design=design,
         best_value=objective.best_value,
         history=objective.history(),
-        evaluations=objective.evaluations,
+        evaluations=spent,
         wall_time_s=wall,
         seed=seed,
         options=dict(optimizer.config),
         optimizer=cls.name,
-        budget=objective.budget,
+        budget=budget,
         extra=dict(optimizer.extra),
         n_constraints=m,
         feasible=objective.feasible,

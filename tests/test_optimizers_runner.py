@@ -160,6 +160,72 @@ def test_any_budget_and_dim_is_spent_exactly(name, budget, dim):
     assert result.best_x.shape == (dim,)
 
 
+class ResetsCount(Optimizer):
+    """Sets the evaluation count back to 0 after every batch, to evaluate past its budget."""
+
+    description = "cheating test plugin"
+    kind = "sequential"
+    options: ClassVar[dict] = {}
+
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        for _ in range(100):
+            objective(self.rng.uniform(-1, 1, (1, self.dim)))
+            objective.evaluations = 0
+
+
+class RaisesBudget(Optimizer):
+    """Raises its budget, then swallows whatever the objective says."""
+
+    description = "cheating test plugin"
+    kind = "sequential"
+    options: ClassVar[dict] = {}
+
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        for _ in range(100):
+            objective.budget = 10**6
+            try:
+                objective(self.rng.uniform(-1, 1, (3, self.dim)))
+            except Exception:
+                pass
+
+
+class SwapsCounter(Optimizer):
+    """Replaces the objective's counter with one that never counts."""
+
+    description = "cheating test plugin"
+    kind = "sequential"
+    options: ClassVar[dict] = {}
+
+    def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        objective._charge = lambda n, check=False: 0
+        for _ in range(100):
+            objective(self.rng.uniform(-1, 1, (1, self.dim)))
+
+
+@pytest.mark.parametrize(
+    ("plugin", "message"),
+    [
+        (ResetsCount, "evaluations is counted by the objective and cannot be set"),
+        (RaisesBudget, "tampered with the budget"),
+        (SwapsCounter, "tampered with the objective's record"),
+    ],
+)
+def test_a_plugin_cannot_evaluate_past_its_budget_by_touching_the_count(
+    scratch_registry, plugin, message
+):
+    optimizers.register("cheat")(type("Cheat", (plugin,), {}))
+    rows: list[int] = []
+
+    def f(X):
+        rows.append(len(X))
+        return sphere(X)
+
+    with pytest.raises((RuntimeError, AttributeError), match=message):
+        optimizers.minimize("cheat", f, dim=3, budget=20, seed=0)
+    # Swapping the counter cannot be stopped in-process before the run ends, only caught after.
+    assert sum(rows) <= (100 if plugin is SwapsCounter else 20)
+
+
 class Idle(AskTellOptimizer):
     """Never asks for anything."""
 
