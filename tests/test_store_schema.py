@@ -145,6 +145,56 @@ def test_a_store_without_a_schema_checks_the_key_only(tmp_path):
     assert path.read_text() == '{"key": "b", "v": 1}\n'
 
 
+def test_a_deeply_nested_line_is_set_aside_not_a_crash(finished, tmp_path):
+    finished_out, _ = finished
+    out = tmp_path / "cmp"
+    records = _copy_store(finished_out, out)
+    deep = b"[" * 200_000 + b"]" * 200_000
+    with open(out / "runs.jsonl", "ab") as stream:
+        stream.write(deep + b"\n")
+    store = RunStore(out / "runs.jsonl", validate=check_record)
+    for _ in range(2):  # the second load finds the store repaired
+        assert set(store.load()) == {r["key"] for r in records}
+    [rejected] = [json.loads(line) for line in store.rejected_path.read_text().splitlines()]
+    assert rejected["line"] == len(records) + 1 and "nested too deeply" in rejected["reason"]
+
+
+def test_a_record_with_a_lone_surrogate_survives_the_repair_of_another_line(finished, tmp_path):
+    finished_out, _ = finished
+    out = tmp_path / "cmp"
+    records = _copy_store(finished_out, out)
+    # json reads a lone surrogate written raw (0xed 0xa0 0x80) or escaped; neither is UTF-8 text.
+    raw = json.dumps({**records[0], "note": "@"}).encode().replace(b"@", b"\xed\xa0\x80")
+    escaped = json.dumps({**records[1], "note": "\ud800"}).encode()
+    lines = [raw, escaped, *(json.dumps(r).encode() for r in records[2:]), b"garbage"]
+    (out / "runs.jsonl").write_bytes(b"\n".join(lines) + b"\n")
+    store = RunStore(out / "runs.jsonl", validate=check_record)
+    for _ in range(2):
+        loaded = store.load()
+        assert set(loaded) == {r["key"] for r in records}
+    assert loaded[records[0]["key"]]["note"] == loaded[records[1]["key"]]["note"] == "\ud800"
+    assert (out / "runs.jsonl").read_bytes() == b"\n".join(lines[:-1]) + b"\n"
+
+
+def test_a_full_disk_while_storing_a_run_is_a_store_error(tmp_path, monkeypatch):
+    import builtins
+    import errno
+
+    from mount_env.benchmark.store import StoreError
+
+    store = RunStore(tmp_path / "runs.jsonl")
+    real_open = builtins.open
+
+    def full(path, mode="r", *args, **kwargs):
+        if Path(path) == store.path and "a" in mode:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", full)
+    with pytest.raises(StoreError, match="cannot store a finished run .No space left on device"):
+        store.append({"key": "a"})
+
+
 # --- file modes ------------------------------------------------------------------------------
 
 

@@ -118,6 +118,8 @@ class RunStore:
             record = json.loads(line)
         except ValueError as error:
             return None, f"not JSON ({error})"
+        except RecursionError:
+            return None, "not a record (JSON nested too deeply)"
         if not isinstance(record, dict):
             return None, f"not a JSON object but {type(record).__name__}"
         if not isinstance(record.get("key"), str):
@@ -127,6 +129,8 @@ class RunStore:
                 self.validate(record)
             except ValueError as error:
                 return None, str(error)
+            except (RecursionError, TypeError) as error:  # odd content: never wedge the store
+                return None, f"not a valid record ({type(error).__name__}: {error})"
         return record, ""
 
     def load(self) -> dict[str, dict[str, Any]]:
@@ -159,28 +163,48 @@ class RunStore:
         if bad:
             self.rejected = [(number, reason) for number, reason, _ in bad]
             self.dropped_lines = [number for number, _, _ in bad]
-            with open(self.rejected_path, "a", encoding="utf-8") as stream:
-                for number, reason, line in bad:
-                    entry = {
-                        "store": self.path.name,
-                        "line": number,
-                        "reason": reason,
-                        "text": line.decode("utf-8", errors="replace"),
-                    }
-                    stream.write(json.dumps(entry) + "\n")
-                stream.flush()
-                os.fsync(stream.fileno())
-            atomic_write_text(self.path, "".join(line.decode() + "\n" for line in good))
+            try:
+                self._set_aside(bad, good)
+            except OSError as error:
+                raise StoreError(
+                    f"run store {self.path}: cannot set aside its {len(bad)} bad line(s) "
+                    f"({error.strerror or error}); the store is unchanged"
+                ) from None
         return records
+
+    def _set_aside(self, bad: list[tuple[int, str, bytes]], good: list[bytes]) -> None:
+        with open(self.rejected_path, "a", encoding="utf-8") as stream:
+            for number, reason, line in bad:
+                entry = {
+                    "store": self.path.name,
+                    "line": number,
+                    "reason": reason,
+                    "text": line.decode("utf-8", errors="replace"),
+                }
+                stream.write(json.dumps(entry) + "\n")
+            stream.flush()
+            os.fsync(stream.fileno())
+        # The good lines as they were, byte for byte: a line json reads (it allows lone
+        # surrogates) need not be strict UTF-8, and decoding it would wedge every rerun.
+        with atomic_output(self.path) as tmp, open(tmp, "wb") as stream:
+            stream.write(b"".join(line + b"\n" for line in good))
+            stream.flush()
+            os.fsync(stream.fileno())
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record durably: a single write of one line, then flush and fsync."""
         line = json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n"
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a", encoding="utf-8") as stream:
-            stream.write(line)
-            stream.flush()
-            os.fsync(stream.fileno())
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "a", encoding="utf-8") as stream:
+                stream.write(line)
+                stream.flush()
+                os.fsync(stream.fileno())
+        except OSError as error:  # a full disk: say so; a torn line is set aside on the next load
+            raise StoreError(
+                f"run store {self.path}: cannot store a finished run ({error.strerror or error}); "
+                "the runs stored before it are kept"
+            ) from None
 
     def extend(self, records: Iterable[dict[str, Any]]) -> None:
         for record in records:
