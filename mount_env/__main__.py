@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._checks import long_path, short_path
 from .design import PAPER_DESIGNS, PAPER_SPACE, DesignSpace
 from .presets import ENGINES
 from .response import DOFS, evaluate
@@ -160,6 +161,8 @@ def load_design(spec: str, space: DesignSpace = PAPER_SPACE) -> np.ndarray:
                 f"({space.n_mounts} mounts, {space.n_cylinders} cylinders): give a design file"
             )
         return np.array(PAPER_DESIGNS[spec])
+    if why := long_path(spec):
+        raise ValueError(f"design {short_path(spec)!r} cannot be read: {why}")
     path = Path(spec)
     if not path.is_file():
         raise ValueError(

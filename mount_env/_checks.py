@@ -9,12 +9,43 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 
 import numpy as np
 
-__all__ = ["describe", "entry", "integer", "real_array", "real_scalar"]
+__all__ = ["describe", "entry", "integer", "long_path", "real_array", "real_scalar", "short_path"]
 
 _NUMERIC_KINDS = "iuf"
+
+NAME_MAX = 255
+"""Bytes in one file name on Linux file systems (ext4, xfs, btrfs, tmpfs)."""
+PATH_MAX = 4096
+"""Bytes in a whole path on Linux, the terminating NUL included."""
+
+
+def long_path(path: str | os.PathLike[str]) -> str | None:
+    """Why the file system would refuse ``path`` for its length alone (ENAMETOOLONG), or None.
+
+    ``Path.exists()`` and ``is_file()`` raise on such a path instead of answering False, so the
+    command lines check it before anything else looks at the path.
+    """
+    data = os.fsencode(path)
+    for part in data.split(b"/"):
+        if len(part) > NAME_MAX:
+            start = part[:16].decode("utf-8", errors="replace")
+            return (
+                f"its part {start!r}... is {len(part)} bytes long; a file or folder name may "
+                f"have at most {NAME_MAX}"
+            )
+    if len(data) >= PATH_MAX:
+        return f"it is {len(data)} bytes long; a path may have at most {PATH_MAX - 1}"
+    return None
+
+
+def short_path(path: str | os.PathLike[str], limit: int = 60) -> str:
+    """A path for a message, cut in the middle when long."""
+    text = os.fspath(path)
+    return text if len(text) <= limit else f"{text[: limit // 2]}...{text[-limit // 4 :]}"
 
 
 def describe(value: object) -> str:

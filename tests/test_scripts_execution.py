@@ -18,7 +18,7 @@ import pytest
 
 import mount_env
 from mount_env.benchmark import RunStore, check_record
-from mount_env.benchmark.jobs import JobSpec, execute, run_job
+from mount_env.benchmark.jobs import JobsFailed, JobSpec, execute, run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "mount_env/EngineMount-v0"
@@ -175,10 +175,12 @@ def test_a_killed_pool_worker_is_replaced_and_its_job_resubmitted(tmp_path, monk
 @pytest.mark.timeout(300)
 def test_a_job_that_always_kills_its_worker_fails_clearly_and_keeps_the_rest(tmp_path):
     store = RunStore(tmp_path / "runs.jsonl")
-    with pytest.raises(RuntimeError, match=r"job\(s\) random seed 1 killed their worker process"):
+    with pytest.raises(JobsFailed, match=f"random seed 1 on {ENV}: killed its worker process 4"):
         execute(_specs(3), store, workers=2, progress=False, job=die_always_on_seed_1)
     kept = [json.loads(line) for line in store.path.read_text().splitlines()]
     assert sorted(r["seed"] for r in kept) == [0, 2]
+    [failure] = [json.loads(line) for line in store.failures_path.read_text().splitlines()]
+    assert (failure["optimizer"], failure["seed"], failure["problem"]) == ("random", 1, "paper")
     for record in kept:
         check_record(record)
 

@@ -191,7 +191,7 @@ def test_a_full_disk_while_storing_a_run_is_a_store_error(tmp_path, monkeypatch)
         return real_open(path, mode, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "open", full)
-    with pytest.raises(StoreError, match="cannot store a finished run .No space left on device"):
+    with pytest.raises(StoreError, match=r"cannot store a finished run \(No space left on device"):
         store.append({"key": "a"})
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from .comparison import BEST_KNOWN_PATH, DEFAULT_ENV, _single_step_env, _version, read_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_JOB_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
     ENV_PROBLEMS,
     JobSpec,
@@ -153,6 +154,7 @@ class BestKnownSettings:
     progress: bool = True
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+    job_timeout: float = DEFAULT_JOB_TIMEOUT_S
 
     @property
     def report_path(self) -> Path:

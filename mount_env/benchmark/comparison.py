@@ -15,7 +15,8 @@ import json
 import math
 import re
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,12 +25,14 @@ import numpy as np
 
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_JOB_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
     JobSpec,
     add_execution_arguments,
     execute_in,
     execution_of,
     execution_settings,
+    guarded,
     job_dim,
     open_output,
     optimizer_label,
@@ -47,7 +50,7 @@ from .report import (
     write_grouped_csv,
 )
 from .stats import summarize, target_ladder
-from .store import atomic_write_text
+from .store import StoreError, atomic_write_text
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -288,6 +291,7 @@ class ComparisonSettings:
     best_known_path: Path = BEST_KNOWN_PATH
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+    job_timeout: float = DEFAULT_JOB_TIMEOUT_S
     budget_per_dim: int | None = None
     """Set when ``budget`` was given as evaluations per dimension (the tables then say so)."""
 
@@ -352,8 +356,23 @@ def run(settings: ComparisonSettings) -> dict[str, Any]:
     with open_output(out, "--out") as store:
         report = execute_in(store, specs, description="compare", **execution_of(settings))
         records = [{**r, "optimizer": label_of[r["key"]]} for r in report.records]
-        result = _write_reports(settings, records, stored)
+        with _writing_reports(out):
+            result = _write_reports(settings, records, stored)
     return {**result, "ran": report.ran, "skipped": report.skipped, "records": records}
+
+
+@contextmanager
+def _writing_reports(out: Path) -> Iterator[None]:
+    """A file that cannot be written (a full disk) is a StoreError naming it: the runs are
+    stored; each table is written after its plots, so none points at a plot that is missing."""
+    try:
+        yield
+    except OSError as error:
+        where = f" {error.filename}" if error.filename else ""
+        raise StoreError(
+            f"--out {out}: cannot write{where} ({error.strerror or error}); every run is stored "
+            "in runs.jsonl, the same command writes the tables once there is room"
+        ) from None
 
 
 def _reference(
@@ -417,6 +436,14 @@ def _write_reports(
         "![ecdf](ecdf.png)",
         "",
     ]
+    plot_convergence(
+        out / "convergence.png",
+        [r for r in records if r["feasible_found"]],
+        settings.budget,
+        best_known=best_known,
+        value_label=axis_label,
+    )
+    plot_ecdf(out / "ecdf.png", records, targets, settings.budget, unit=unit)
     atomic_write_text(out / "results.md", "\n".join(header))
     constants = {
         "env_id": settings.env_id or settings.problem,
@@ -439,14 +466,6 @@ def _write_reports(
         {"env_id": settings.env_id or settings.problem, "budget": settings.budget},
         fields=["optimizer", "runs", "median_wall_time_s"],
     )
-    plot_convergence(
-        out / "convergence.png",
-        [r for r in records if r["feasible_found"]],
-        settings.budget,
-        best_known=best_known,
-        value_label=axis_label,
-    )
-    plot_ecdf(out / "ecdf.png", records, targets, settings.budget, unit=unit)
     return {
         "rows": rows,
         "table": table,
@@ -545,6 +564,7 @@ class SuiteSettings:
     progress: bool = True
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+    job_timeout: float = DEFAULT_JOB_TIMEOUT_S
 
     def __post_init__(self) -> None:
         if not self.problems:
@@ -618,7 +638,8 @@ def run_suite(settings: SuiteSettings) -> dict[str, Any]:
     with open_output(settings.out, "--out") as store:
         report = execute_in(store, specs, description="suite", **execution_of(settings))
         records = [{**r, "optimizer": label_of[r["key"]]} for r in report.records]
-        result = _write_suite_reports(settings, records)
+        with _writing_reports(settings.out):
+            result = _write_suite_reports(settings, records)
     return {**result, "ran": report.ran, "skipped": report.skipped, "records": records}
 
 
@@ -1146,6 +1167,10 @@ def parse_args(argv: list[str] | None = None) -> ComparisonSettings | SuiteSetti
 
 
 def main(argv: list[str] | None = None) -> int:
+    return guarded(lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         settings = parse_args(argv)
         if isinstance(settings, SuiteSettings):

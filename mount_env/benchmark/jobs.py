@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import concurrent.futures as cf
+import datetime
+import errno
 import functools
 import hashlib
 import itertools
@@ -21,7 +23,10 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -31,15 +36,21 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._checks import long_path, short_path
 from optimizers.base import to_jsonable
 
 from .store import RunStore, StoreError
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_S",
+    "DEFAULT_JOB_TIMEOUT_S",
     "DEFAULT_WORKER_TIMEOUT_S",
     "ExecutionReport",
+    "JobFailure",
     "JobSpec",
+    "JobTimeout",
+    "JobsFailed",
+    "RunInterrupted",
     "SchedulerError",
     "add_execution_arguments",
     "check_record",
@@ -50,6 +61,7 @@ __all__ = [
     "execution_of",
     "execution_settings",
     "expand_trace",
+    "guarded",
     "open_output",
     "optimizer_label",
     "out_path",
@@ -62,6 +74,12 @@ __all__ = [
 
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 DEFAULT_WORKER_TIMEOUT_S = 60.0
+DEFAULT_JOB_TIMEOUT_S = 3600.0
+"""A job's time limit unless ``--job-timeout``: six times the longest committed run (cmaes at
+150 000 evaluations in ``results/best_known_runs.jsonl``, 575 s), so only a hung job meets it."""
+KILL_GRACE_S = 30.0
+"""How long past its time limit a pool job may take to stop (the limit is an alarm in its
+worker) before the pool's workers are killed: a job stuck in native code never sees the alarm."""
 MAX_FRUITLESS_POOL_RESTARTS = 3
 """A local pool that breaks this many times more in a row without finishing a job gives up."""
 MAX_WORKER_DEATHS_PER_JOB = 3
@@ -504,11 +522,10 @@ def _worker_init(env_ids: Sequence[str], rl: bool) -> None:
     # is the supported switch, and the kernel's results do not depend on the thread count.
     import numba
 
+    # A Ctrl-C reaches the whole process group: the parent alone decides, and stops the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     numba.set_num_threads(1)
     warm_up(env_ids, rl)
-
-
-# --- executors -----------------------------------------------------------------------------
 
 
 class SchedulerError(ValueError):
@@ -581,6 +598,174 @@ def _kinds(specs: Sequence[JobSpec]) -> set[str]:
     return {get(spec.optimizer).kind for spec in specs}
 
 
+# --- failures, time limits and signals ------------------------------------------------------
+
+
+class JobTimeout(BaseException):
+    """Raised inside a job that ran past its time limit.
+
+    A BaseException, so that a plugin's ``except Exception`` cannot swallow it; ``args`` is
+    (limit in seconds, whether the worker had to be killed).
+    """
+
+
+def _timed_job(
+    job: Callable[[dict[str, Any]], dict[str, Any]], limit: float | None, spec: dict[str, Any]
+) -> dict[str, Any]:
+    """``job(spec)`` under an alarm of ``limit`` seconds, where it runs (a pool worker, or this
+    process); without a limit off the main thread (a Dask worker), where no alarm can be set."""
+    if limit is None or threading.current_thread() is not threading.main_thread():
+        return job(spec)
+
+    def expire(signum: int, frame: Any) -> None:
+        raise JobTimeout(limit, False)
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, limit)
+    try:
+        return job(spec)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _error_line(error: BaseException | str) -> str:
+    """One line for a failure: the error's type and message, as a traceback's last line."""
+    if isinstance(error, str):
+        return error
+    if isinstance(error, JobTimeout):
+        limit, killed = error.args
+        how = "its worker was killed" if killed else "stopped"
+        return f"ran longer than its time limit of {limit:g} s (--job-timeout); {how}"
+    text = " ".join(str(error).split())
+    line = f"{type(error).__name__}: {text}" if text else type(error).__name__
+    return line if len(line) <= 400 else line[:397] + "..."
+
+
+@dataclass(frozen=True)
+class JobFailure:
+    """A job that ended without a run to store, and the last line of its error."""
+
+    spec: JobSpec
+    error: str
+
+    def describe(self) -> str:
+        target = self.spec.env_id or f"problem {self.spec.problem}"
+        return f"{self.spec.label} seed {self.spec.seed} on {target}: {self.error}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "key": self.spec.key,
+            "optimizer": self.spec.label,
+            "seed": int(self.spec.seed),
+            "problem": self.spec.problem,
+            "env_id": self.spec.env_id,
+            "budget": int(self.spec.budget),
+            "error": self.error,
+            "time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        }
+
+
+class JobsFailed(RuntimeError):
+    """Some jobs failed (each recorded in the store's failures file); every other job finished
+    and is stored. The scripts exit 1 with this message."""
+
+    def __init__(self, failures: Sequence[JobFailure], finished: int, store: RunStore) -> None:
+        self.failures = list(failures)
+        lines = [
+            f"{len(self.failures)} job(s) failed; the {finished} other run(s) of this call "
+            f"finished and are stored in {store.path}; the failures are recorded in "
+            f"{store.failures_path}:",
+            *(f"  {failure.describe()}" for failure in self.failures),
+        ]
+        super().__init__("\n".join(lines))
+
+
+class RunInterrupted(BaseException):
+    """SIGINT or SIGTERM stopped a run: the workers are stopped, every finished run is stored.
+
+    ``status`` is the exit code a shell gives a process ended by that signal (130, 143).
+    """
+
+    def __init__(self, signum: int, finished: int, left: int, path: Path) -> None:
+        self.signum = signum
+        self.status = 128 + signum
+        super().__init__(
+            f"{signal.Signals(signum).name}: stopped the workers; {finished} run(s) finished "
+            f"and are stored in {path}, {left} not run (the same command runs them)"
+        )
+
+
+class _Stop(BaseException):
+    pass
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`_Stop` once; later ones are ignored while it unwinds,
+    so that one Ctrl-C stops the run and a second cannot interrupt the clean-up."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stopping = False
+
+    def stop(signum: int, frame: Any) -> None:
+        nonlocal stopping
+        if not stopping:
+            stopping = True
+            raise _Stop(signum)
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+# --- executors ------------------------------------------------------------------------------
+
+
+def _stop_pool(pool: cf.ProcessPoolExecutor, clean: bool) -> None:
+    """Shut a pool down: wait for idle workers after a clean round, else kill them at once.
+
+    ``shutdown(wait=True)`` would wait for jobs still running (a hung one forever), and the
+    workers would outlive this process, orphaned with the resource tracker.
+    """
+    if clean:
+        pool.shutdown(wait=True)
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.join(5)
+        if process.is_alive():
+            process.kill()
+            process.join(5)
+
+
+def _harvest(
+    in_flight: Mapping[cf.Future, tuple[str, float]],
+    remaining: dict[str, JobSpec],
+    finish: Callable[[JobSpec, dict[str, Any]], None],
+    fail: Callable[[JobSpec, BaseException | str], None],
+) -> list[str]:
+    """Keep what finished among ``in_flight``; the keys of the jobs lost with their worker."""
+    lost = []
+    for future, (key, _) in in_flight.items():
+        error = future.exception() if future.done() and not future.cancelled() else None
+        if future.done() and not future.cancelled() and error is None:
+            finish(remaining.pop(key), future.result())
+        elif error is not None and not isinstance(error, BrokenProcessPool):
+            fail(remaining.pop(key), error)
+        else:
+            lost.append(key)
+    return lost
+
+
 def _pool_round(
     remaining: dict[str, JobSpec],
     order: Sequence[str],
@@ -588,43 +773,59 @@ def _pool_round(
     warm: tuple[tuple[str, ...], bool],
     job: Callable[[dict[str, Any]], dict[str, Any]],
     finish: Callable[[JobSpec, dict[str, Any]], None],
+    fail: Callable[[JobSpec, BaseException | str], None],
+    limit: float | None,
 ) -> list[str] | None:
     """Run ``order`` on one fresh pool with at most ``slots`` jobs in flight (so the jobs in
-    flight are the ones running). None if all finished; else the keys in flight when a worker
-    died (BrokenProcessPool), after keeping every job that had finished."""
+    flight are the ones running).
+
+    None when the round ended normally (every job finished or failed), or because a job ignored
+    its time limit by :data:`KILL_GRACE_S`: then it failed, the pool was killed and the other
+    jobs in flight are left in ``remaining`` to run again. Else the keys in flight when a worker
+    died (BrokenProcessPool), after keeping every job that had finished.
+    """
     context = multiprocessing.get_context("spawn")
     queue = list(order)
-    with cf.ProcessPoolExecutor(
+    pool = cf.ProcessPoolExecutor(
         slots, mp_context=context, initializer=_worker_init, initargs=warm
-    ) as pool:
-        in_flight: dict[cf.Future, str] = {}
-        try:
-            while queue or in_flight:
-                while queue and len(in_flight) < slots:
-                    key = queue.pop(0)
-                    in_flight[pool.submit(job, remaining[key].to_dict())] = key
-                done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
-                for future in done:
-                    error = future.exception()
-                    if isinstance(error, BrokenProcessPool):
-                        raise error
-                    key = in_flight.pop(future)
-                    if error is not None:
-                        raise error
-                    finish(remaining.pop(key), future.result())
-        except BrokenProcessPool:
-            lost = []
-            for future, key in in_flight.items():
-                if future.done() and future.exception() is None:
+    )
+    in_flight: dict[cf.Future, tuple[str, float]] = {}
+    clean = False
+    try:
+        while queue or in_flight:
+            while queue and len(in_flight) < slots:
+                try:
+                    future = pool.submit(_timed_job, job, limit, remaining[queue[0]].to_dict())
+                except BrokenProcessPool:  # a worker died since the last wait
+                    return _harvest(in_flight, remaining, finish, fail)
+                in_flight[future] = (queue.pop(0), time.monotonic())
+            wait = None
+            if limit is not None:
+                first = min(start for _, start in in_flight.values())
+                wait = max(0.0, first + limit + KILL_GRACE_S - time.monotonic())
+            done, _ = cf.wait(in_flight, timeout=wait, return_when=cf.FIRST_COMPLETED)
+            if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                return _harvest(in_flight, remaining, finish, fail)
+            for future in done:
+                key, _ = in_flight.pop(future)
+                error = future.exception()
+                if error is None:
                     finish(remaining.pop(key), future.result())
                 else:
-                    lost.append(key)
-            return lost
-        except BaseException:
-            for future in in_flight:
-                future.cancel()
-            raise
-    return None
+                    fail(remaining.pop(key), error)
+            if limit is not None:
+                now = time.monotonic()
+                stuck = [f for f, (_, t) in in_flight.items() if now >= t + limit + KILL_GRACE_S]
+                if stuck:  # deaf to its alarm (native code): kill the pool, rerun the others
+                    for future in stuck:
+                        key, _ = in_flight.pop(future)
+                        fail(remaining.pop(key), JobTimeout(limit, True))
+                    _harvest(in_flight, remaining, finish, fail)
+                    return None
+        clean = True
+        return None
+    finally:
+        _stop_pool(pool, clean)
 
 
 def _run_on_pool(
@@ -633,17 +834,18 @@ def _run_on_pool(
     warm: tuple[tuple[str, ...], bool],
     job: Callable[[dict[str, Any]], dict[str, Any]],
     finish: Callable[[JobSpec, dict[str, Any]], None],
+    fail: Callable[[JobSpec, BaseException | str], None],
+    limit: float | None,
 ) -> None:
     """Run the jobs on a local process pool that survives the death of a worker.
 
     When a worker dies (``kill -9``, a crash in native code), the pool breaks: what finished is
     kept, and the jobs that were running are resubmitted on a fresh pool, each alone, so that a
-    job that kills its worker every time is found, given up after
-    :data:`MAX_WORKER_DEATHS_PER_JOB` deaths, and takes no other job with it.
+    job that kills its worker every time is found, fails after
+    :data:`MAX_WORKER_DEATHS_PER_JOB` more deaths, and takes no other job with it.
     """
     remaining = dict(pending)
     deaths: dict[str, int] = {}
-    given_up: list[JobSpec] = []
     fruitless = 0
     while remaining:
         fresh = [key for key in remaining if key not in deaths]
@@ -652,33 +854,33 @@ def _run_on_pool(
         else:  # the suspects, one at a time: a death is then the running job's own
             order, slots = list(remaining), 1
         before = len(remaining)
-        lost = _pool_round(remaining, order, slots, warm, job, finish)
+        lost = _pool_round(remaining, order, slots, warm, job, finish, fail, limit)
         if lost is None:
             continue
         for key in lost:
             deaths[key] = deaths.get(key, 0) + 1
             if deaths[key] > MAX_WORKER_DEATHS_PER_JOB:
-                given_up.append(remaining.pop(key))
+                fail(
+                    remaining.pop(key),
+                    f"killed its worker process {MAX_WORKER_DEATHS_PER_JOB + 1} times, the last "
+                    "times running alone; given up",
+                )
         progressed = len(remaining) < before
         fruitless = 0 if progressed else fruitless + 1
         if fruitless > MAX_FRUITLESS_POOL_RESTARTS:
-            left = ", ".join(f"{s.label} seed {s.seed}" for s in remaining.values())
-            raise RuntimeError(
-                f"the local worker pool broke {fruitless} times in a row without finishing a "
-                f"job (a worker process died each time); unfinished: {left}"
-            )
+            for key in list(remaining):
+                fail(
+                    remaining.pop(key),
+                    f"not run: the local worker pool broke {fruitless} times in a row without "
+                    "finishing a job (a worker process died each time)",
+                )
+            return
         if remaining:
             print(
                 f"warning: a local worker process died; resubmitting {len(lost)} lost job(s) "
                 "on a fresh pool (finished runs are kept)",
                 file=sys.stderr,
             )
-    if given_up:
-        names = ", ".join(f"{s.label} seed {s.seed}" for s in given_up)
-        raise RuntimeError(
-            f"job(s) {names} killed their worker process {MAX_WORKER_DEATHS_PER_JOB + 1} times, "
-            "the last times running alone; given up. Every other job finished and is stored."
-        )
 
 
 def execute(
@@ -691,69 +893,85 @@ def execute(
     description: str = "runs",
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S,
+    job_timeout: float | None = DEFAULT_JOB_TIMEOUT_S,
     job: Callable[[dict[str, Any]], dict[str, Any]] = run_job,
 ) -> ExecutionReport:
     """Run every spec whose key is not yet in the store, appending each record as it finishes.
 
     Each worker is warmed up (:func:`warm_up`) before its first job, so that the recorded wall
     times are those of the runs alone. ``job`` is the job function (a test seam).
+
+    A job that raises, returns an invalid record, runs past ``job_timeout`` seconds (locally;
+    not on Dask) or keeps killing its worker fails alone: it is recorded in the store's
+    failures file, the other jobs run on, and :class:`JobsFailed` is raised at the end.
+    SIGINT or SIGTERM stops the workers at once and raises :class:`RunInterrupted`; every
+    finished run is in the store either way.
     """
     from tqdm import tqdm
 
     if store.validate is None:
         store.validate = check_record
+    if job_timeout is not None:
+        job_timeout = positive_seconds("job_timeout", job_timeout)
     done = store.load()
     pending = {spec.key: spec for spec in specs if spec.key not in done}
     kinds = _kinds(list(pending.values()))
     warm = (tuple(sorted({spec.env_id for spec in pending.values() if spec.env_id})), "rl" in kinds)
-    with tqdm(
-        total=len(pending), desc=description, file=sys.stderr, disable=not progress or not pending
-    ) as bar:
+    failures: list[JobFailure] = []
+    finished = 0
 
-        def finish(spec: JobSpec, record: dict[str, Any]) -> None:
-            try:
-                check_record(record)
-                if record["key"] != spec.key:
-                    raise ValueError(f"key {record['key']!r} is not the job's key {spec.key!r}")
-            except ValueError as error:
-                raise RuntimeError(
-                    f"job {spec.label} seed {spec.seed} returned an invalid record: {error}"
-                ) from None
-            store.append(record)
-            done[record["key"]] = record
-            bar.update()
+    def fail(spec: JobSpec, error: BaseException | str) -> None:
+        failure = JobFailure(spec, _error_line(error))
+        store.record_failure(failure.to_dict())
+        failures.append(failure)
 
-        if not pending:
-            pass  # nothing to run: no pool, no cluster
-        elif scheduler is not None:
-            client = connect_scheduler(
-                scheduler, connect_timeout=connect_timeout, worker_timeout=worker_timeout
-            )
-            try:
+    try:
+        with (
+            _stop_on_signals(),
+            tqdm(
+                total=len(pending),
+                desc=description,
+                file=sys.stderr,
+                disable=not progress or not pending,
+            ) as bar,
+        ):
+
+            def finish(spec: JobSpec, record: dict[str, Any]) -> None:
+                nonlocal finished
                 try:
-                    client.run(warm_up, *warm)
-                except Exception as error:
-                    raise SchedulerError(
-                        f"--scheduler {scheduler}: the workers cannot run the jobs ({error!r}); "
-                        "is mount-env installed where they run?"
-                    ) from None
-                executor = client.get_executor(pure=False)
-                futures = {executor.submit(job, s.to_dict()): s for s in pending.values()}
-                try:
-                    for future in cf.as_completed(futures):
-                        finish(futures[future], future.result())
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
-            finally:
-                client.close()
-        elif workers <= 1:
-            warm_up(*warm)
-            for spec in pending.values():
-                finish(spec, job(spec.to_dict()))
-        else:
-            _run_on_pool(pending, workers, warm, job, finish)
+                    check_record(record)
+                    if record["key"] != spec.key:
+                        raise ValueError(f"key {record['key']!r} is not the job's key {spec.key!r}")
+                except ValueError as error:
+                    fail(spec, f"returned an invalid record: {error}")
+                    return
+                store.append(record)
+                done[record["key"]] = record
+                finished += 1
+                bar.update()
+
+            if not pending:
+                pass  # nothing to run: no pool, no cluster
+            elif scheduler is not None:
+                _run_on_dask(
+                    pending, scheduler, connect_timeout, worker_timeout, warm, job, finish, fail
+                )
+            elif workers <= 1:
+                warm_up(*warm)
+                for spec in pending.values():
+                    try:
+                        record = _timed_job(job, job_timeout, spec.to_dict())
+                    except (Exception, JobTimeout) as error:
+                        fail(spec, error)
+                        continue
+                    finish(spec, record)
+            else:
+                _run_on_pool(pending, workers, warm, job, finish, fail, job_timeout)
+    except _Stop as stop:
+        left = len(pending) - finished - len(failures)
+        raise RunInterrupted(stop.args[0], finished, left, store.path) from None
+    if failures:
+        raise JobsFailed(failures, finished, store)
     return ExecutionReport(
         records=[done[spec.key] for spec in specs],
         ran=len(pending),
@@ -761,6 +979,45 @@ def execute(
         repaired_lines=list(store.dropped_lines),
         rejected=list(store.rejected),
     )
+
+
+def _run_on_dask(
+    pending: Mapping[str, JobSpec],
+    scheduler: str,
+    connect_timeout: float,
+    worker_timeout: float,
+    warm: tuple[tuple[str, ...], bool],
+    job: Callable[[dict[str, Any]], dict[str, Any]],
+    finish: Callable[[JobSpec, dict[str, Any]], None],
+    fail: Callable[[JobSpec, BaseException | str], None],
+) -> None:
+    client = connect_scheduler(
+        scheduler, connect_timeout=connect_timeout, worker_timeout=worker_timeout
+    )
+    try:
+        try:
+            client.run(warm_up, *warm)
+        except Exception as error:
+            raise SchedulerError(
+                f"--scheduler {scheduler}: the workers cannot run the jobs ({error!r}); "
+                "is mount-env installed where they run?"
+            ) from None
+        executor = client.get_executor(pure=False)
+        futures = {executor.submit(job, s.to_dict()): s for s in pending.values()}
+        try:
+            for future in cf.as_completed(futures):
+                try:
+                    record = future.result()
+                except Exception as error:
+                    fail(futures[future], error)
+                    continue
+                finish(futures[future], record)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    finally:
+        client.close()
 
 
 @contextmanager
@@ -776,6 +1033,8 @@ def open_output(
     if not str(folder).strip():
         raise StoreError(f"{flag} must not be empty; give an output folder")
     path = Path(folder)
+    if why := long_path(path):
+        raise StoreError(f"{flag} {short_path(path)} cannot be used: {why}")
     if path.exists() and not path.is_dir():
         raise StoreError(f"{flag} {path}: is a file, not a folder")
     try:
@@ -801,6 +1060,7 @@ def execute_in(
     description: str = "runs",
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S,
+    job_timeout: float | None = DEFAULT_JOB_TIMEOUT_S,
 ) -> ExecutionReport:
     """:func:`execute` on a store (emptied first when ``fresh``), saying on stderr what it set
     aside, ran and skipped: what every experiment script does.
@@ -820,20 +1080,37 @@ def execute_in(
                 description=description,
                 connect_timeout=connect_timeout,
                 worker_timeout=worker_timeout,
+                job_timeout=job_timeout,
             )
     store = out
     if fresh and store.path.exists():
         store.path.unlink()
-    report = execute(
-        specs,
-        store,
-        workers=workers,
-        scheduler=scheduler,
-        progress=progress,
-        description=description,
-        connect_timeout=connect_timeout,
-        worker_timeout=worker_timeout,
+    try:
+        report = execute(
+            specs,
+            store,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            description=description,
+            connect_timeout=connect_timeout,
+            worker_timeout=worker_timeout,
+            job_timeout=job_timeout,
+        )
+    except (JobsFailed, RunInterrupted):
+        _report_rejected(store)
+        raise
+    _report_rejected(store)
+    print(
+        f"{report.ran} run(s) executed, {report.skipped} skipped (already in {store.path})",
+        file=sys.stderr,
     )
+    return report
+
+
+def _report_rejected(store: RunStore) -> None:
+    """Say on stderr which stored lines the last load set aside (their runs were redone)."""
+    report = store
     if report.rejected:
         print(
             f"{store.path.name}: removed {len(report.rejected)} torn, corrupt or invalid "
@@ -844,11 +1121,6 @@ def execute_in(
             print(f"  line {number}: {reason}", file=sys.stderr)
         if len(report.rejected) > 10:
             print(f"  … and {len(report.rejected) - 10} more", file=sys.stderr)
-    print(
-        f"{report.ran} run(s) executed, {report.skipped} skipped (already in {store.path})",
-        file=sys.stderr,
-    )
-    return report
 
 
 def positive_flag(flag: str, value: int) -> int:
@@ -869,6 +1141,8 @@ def out_path(text: str) -> Path:
     """argparse type of an output path: an empty one would silently mean the current folder."""
     if not text.strip():
         raise argparse.ArgumentTypeError("must not be empty; give an output path")
+    if why := long_path(text):
+        raise argparse.ArgumentTypeError(f"{short_path(text)} cannot be used: {why}")
     return Path(text)
 
 
@@ -901,6 +1175,14 @@ def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --scheduler: give up (exit 2) if no worker has joined within this time "
         f"(default {DEFAULT_WORKER_TIMEOUT_S:g})",
     )
+    parser.add_argument(
+        "--job-timeout",
+        type=float,
+        default=DEFAULT_JOB_TIMEOUT_S,
+        metavar="SECONDS",
+        help="give up a job that runs longer than this (local workers; it is recorded as "
+        f"failed, the other jobs run on; default {DEFAULT_JOB_TIMEOUT_S:g})",
+    )
     parser.add_argument("--fresh", action="store_true", help="discard runs.jsonl and start over")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -911,7 +1193,15 @@ def execution_of(settings: Any) -> dict[str, Any]:
     return {name: getattr(settings, name) for name in EXECUTION_KEYS}
 
 
-EXECUTION_KEYS = ("workers", "scheduler", "connect_timeout", "worker_timeout", "fresh", "progress")
+EXECUTION_KEYS = (
+    "workers",
+    "scheduler",
+    "connect_timeout",
+    "worker_timeout",
+    "job_timeout",
+    "fresh",
+    "progress",
+)
 """The keys of :func:`execution_settings`, which :func:`execute_in` takes as keywords."""
 
 
@@ -922,6 +1212,7 @@ def execution_settings(args: argparse.Namespace) -> dict[str, Any]:
         "scheduler": args.scheduler,
         "connect_timeout": positive_seconds("--connect-timeout", args.connect_timeout),
         "worker_timeout": positive_seconds("--worker-timeout", args.worker_timeout),
+        "job_timeout": positive_seconds("--job-timeout", args.job_timeout),
         "fresh": args.fresh,
         "progress": not args.no_progress,
     }
@@ -934,11 +1225,42 @@ def script_main(
     argv: list[str] | None,
 ) -> int:
     """A script's ``main``: ``render(run(parse_args(argv)))`` on stdout (exit code 0), or a bad
-    flag's ``error: …`` line on stderr (exit code 2)."""
+    flag's ``error: …`` line on stderr (exit code 2); see :func:`guarded` for the rest."""
+
+    def body() -> int:
+        try:
+            result = run(parse_args(argv))
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(render(result), end="")
+        return 0
+
+    return guarded(body)
+
+
+_FILE_SYSTEM_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.ENAMETOOLONG}
+"""Errors of the file system (not of the code) that a script reports as ``error:`` lines."""
+
+
+def guarded(body: Callable[[], int]) -> int:
+    """Run a script's body; what ends it early is one line on stderr and an exit code, no
+    traceback: failed jobs exit 1, SIGINT 130 and SIGTERM 143 (finished runs are stored), and a
+    full disk or an unusable path 2."""
     try:
-        result = run(parse_args(argv))
-    except ValueError as error:
+        return body()
+    except JobsFailed as error:
         print(f"error: {error}", file=sys.stderr)
+        return 1
+    except RunInterrupted as error:
+        print(f"interrupted by {error}", file=sys.stderr)
+        return error.status
+    except KeyboardInterrupt:
+        print("interrupted by SIGINT", file=sys.stderr)
+        return 128 + signal.SIGINT
+    except OSError as error:
+        if error.errno not in _FILE_SYSTEM_ERRORS:
+            raise
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"error: {where}{error.strerror or error}", file=sys.stderr)
         return 2
-    print(render(result), end="")
-    return 0

@@ -30,6 +30,7 @@ import numpy as np
 from .comparison import BEST_KNOWN_PATH, _version, load_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_JOB_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
     JobSpec,
     add_execution_arguments,
@@ -74,6 +75,7 @@ class Settings:
     best_known_path: Path = BEST_KNOWN_PATH
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S
     worker_timeout: float = DEFAULT_WORKER_TIMEOUT_S
+    job_timeout: float = DEFAULT_JOB_TIMEOUT_S
 
 
 def cell_options(p_c: float, p_m: float) -> dict[str, float]:

@@ -110,6 +110,27 @@ class RunStore:
         return self.path.with_name(f"{self.path.stem}.rejected{self.path.suffix}")
 
     @property
+    def failures_path(self) -> Path:
+        """Where failed jobs are recorded: ``runs.jsonl`` → ``runs.failures.jsonl``."""
+        return self.path.with_name(f"{self.path.stem}.failures{self.path.suffix}")
+
+    def record_failure(self, entry: Mapping[str, Any]) -> None:
+        """Append one failed job (a JSON object) to :attr:`failures_path`, flushed to disk.
+
+        Failures are not runs: a rerun tries the job again, and this file keeps the history.
+        """
+        try:
+            with open(self.failures_path, "a", encoding="utf-8") as stream:
+                stream.write(json.dumps(dict(entry)) + "\n")
+                stream.flush()
+                os.fsync(stream.fileno())
+        except OSError as error:
+            raise StoreError(
+                f"run store {self.path}: cannot record a failed job in {self.failures_path} "
+                f"({error.strerror or error})"
+            ) from None
+
+    @property
     def lock_path(self) -> Path:
         return self.path.with_name(f"{self.path.name}.lock")
 
