@@ -260,6 +260,7 @@ def test_command_line_errors_exit_2(tmp_path):
         "--scheduler",
         "--connect-timeout",
         "--worker-timeout",
+        "--job-timeout",
         "--fresh",
     ):
         assert flag in help_text

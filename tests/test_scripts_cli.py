@@ -158,6 +158,7 @@ def test_bad_out_folders_exit_2_naming_the_flag(tmp_path, script):
         ),
         (["--starts", "0"], ["--starts must be an integer >= 1"]),
         (["--worker-timeout", "-1"], ["--worker-timeout must be a number of seconds > 0"]),
+        (["--job-timeout", "0"], ["--job-timeout must be a number of seconds > 0, got 0.0"]),
     ],
 )
 def test_best_known_refuses_bad_flags_before_searching(tmp_path, flags, needles):

@@ -484,17 +484,34 @@ def _outcome(result: Any, problem: Any) -> dict[str, Any]:
     }
 
 
-def warm_up(env_ids: Sequence[str], rl: bool = False) -> None:
-    """Load what a worker's first job would otherwise pay for inside its timed run.
+def warm_up(
+    env_ids: Sequence[str],
+    rl: bool = False,
+    problem_names: Sequence[str] = (),
+    optimizer_names: Sequence[str] = (),
+) -> None:
+    """Load what a worker's first job would otherwise pay for inside its timed run (and its
+    time limit).
 
-    Imports the package, builds each environment and scores a batch of one and a batch of 64
-    designs (compiling the kernel the worker's thread count selects), and imports torch and SB3
-    for RL jobs.
+    Imports the package and the jobs' optimisers (the first registry lookup loads the plugins:
+    seconds), builds each environment and scores a batch of one and a batch of 64 designs
+    (compiling the kernel the worker's thread count selects), scores each problem the same way,
+    and imports torch and SB3 for RL jobs.
     """
     import gymnasium as gym
 
     import mount_env  # noqa: F401
-    import optimizers  # noqa: F401
+    import optimizers
+
+    for name in optimizer_names:
+        optimizers.get(name)
+    if problem_names:
+        from mount_env import problems
+
+        for name in problem_names:
+            problem = problems.get(name)
+            for n in (1, 64):
+                problem(np.zeros((n, problem.dim)))
 
     for env_id in env_ids:
         env = gym.make(env_id)
@@ -515,7 +532,17 @@ def warm_up(env_ids: Sequence[str], rl: bool = False) -> None:
         import torch  # noqa: F401
 
 
-def _worker_init(env_ids: Sequence[str], rl: bool) -> None:
+_STARTED: Any = None
+"""In a pool worker, the queue on which it tells the parent each job's key as the job starts."""
+
+
+def _worker_init(
+    env_ids: Sequence[str],
+    rl: bool,
+    problem_names: Sequence[str],
+    optimizer_names: Sequence[str],
+    started: Any = None,
+) -> None:
     # Two worker processes on two cores: each keeps to one compiled-kernel thread. numba fixes
     # NUMBA_NUM_THREADS when it is imported (possibly while this job's arguments were unpickled),
     # so setting the variable here can clash with threads already launched; the runtime limit
@@ -525,7 +552,9 @@ def _worker_init(env_ids: Sequence[str], rl: bool) -> None:
     # A Ctrl-C reaches the whole process group: the parent alone decides, and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     numba.set_num_threads(1)
-    warm_up(env_ids, rl)
+    warm_up(env_ids, rl, problem_names, optimizer_names)
+    global _STARTED
+    _STARTED = started
 
 
 class SchedulerError(ValueError):
@@ -592,6 +621,10 @@ class ExecutionReport:
     """(line, reason) of every stored line set aside on load; their runs were redone."""
 
 
+Warm = tuple[tuple[str, ...], bool, tuple[str, ...], tuple[str, ...]]
+"""What :func:`warm_up` loads: environment ids, RL or not, problems, optimisers."""
+
+
 def _kinds(specs: Sequence[JobSpec]) -> set[str]:
     from optimizers.registry import get
 
@@ -613,7 +646,12 @@ def _timed_job(
     job: Callable[[dict[str, Any]], dict[str, Any]], limit: float | None, spec: dict[str, Any]
 ) -> dict[str, Any]:
     """``job(spec)`` under an alarm of ``limit`` seconds, where it runs (a pool worker, or this
-    process); without a limit off the main thread (a Dask worker), where no alarm can be set."""
+    process); without a limit off the main thread (a Dask worker), where no alarm can be set.
+
+    A pool worker first tells the parent that the job started (its warm-up is not the job's
+    time), so that the parent's own deadline, for a job deaf to the alarm, starts there too."""
+    if _STARTED is not None:
+        _STARTED.put(spec_key(spec))
     if limit is None or threading.current_thread() is not threading.main_thread():
         return job(spec)
 
@@ -733,8 +771,16 @@ def _stop_pool(pool: cf.ProcessPoolExecutor, clean: bool) -> None:
     workers would outlive this process, orphaned with the resource tracker.
     """
     if clean:
-        pool.shutdown(wait=True)
-        return
+        try:
+            pool.shutdown(wait=True)
+            return
+        except BaseException:  # a signal while idle workers are let go
+            _kill_pool(pool)
+            raise
+    _kill_pool(pool)
+
+
+def _kill_pool(pool: cf.ProcessPoolExecutor) -> None:
     processes = list((getattr(pool, "_processes", None) or {}).values())
     for process in processes:
         if process.is_alive():
@@ -748,14 +794,14 @@ def _stop_pool(pool: cf.ProcessPoolExecutor, clean: bool) -> None:
 
 
 def _harvest(
-    in_flight: Mapping[cf.Future, tuple[str, float]],
+    in_flight: Mapping[cf.Future, str],
     remaining: dict[str, JobSpec],
     finish: Callable[[JobSpec, dict[str, Any]], None],
     fail: Callable[[JobSpec, BaseException | str], None],
 ) -> list[str]:
     """Keep what finished among ``in_flight``; the keys of the jobs lost with their worker."""
     lost = []
-    for future, (key, _) in in_flight.items():
+    for future, key in in_flight.items():
         error = future.exception() if future.done() and not future.cancelled() else None
         if future.done() and not future.cancelled() and error is None:
             finish(remaining.pop(key), future.result())
@@ -770,7 +816,7 @@ def _pool_round(
     remaining: dict[str, JobSpec],
     order: Sequence[str],
     slots: int,
-    warm: tuple[tuple[str, ...], bool],
+    warm: Warm,
     job: Callable[[dict[str, Any]], dict[str, Any]],
     finish: Callable[[JobSpec, dict[str, Any]], None],
     fail: Callable[[JobSpec, BaseException | str], None],
@@ -786,10 +832,12 @@ def _pool_round(
     """
     context = multiprocessing.get_context("spawn")
     queue = list(order)
+    started_queue = context.SimpleQueue()
     pool = cf.ProcessPoolExecutor(
-        slots, mp_context=context, initializer=_worker_init, initargs=warm
+        slots, mp_context=context, initializer=_worker_init, initargs=(*warm, started_queue)
     )
-    in_flight: dict[cf.Future, tuple[str, float]] = {}
+    in_flight: dict[cf.Future, str] = {}
+    started: dict[str, float] = {}
     clean = False
     try:
         while queue or in_flight:
@@ -798,16 +846,21 @@ def _pool_round(
                     future = pool.submit(_timed_job, job, limit, remaining[queue[0]].to_dict())
                 except BrokenProcessPool:  # a worker died since the last wait
                     return _harvest(in_flight, remaining, finish, fail)
-                in_flight[future] = (queue.pop(0), time.monotonic())
+                in_flight[future] = queue.pop(0)
             wait = None
             if limit is not None:
-                first = min(start for _, start in in_flight.values())
-                wait = max(0.0, first + limit + KILL_GRACE_S - time.monotonic())
+                while not started_queue.empty():
+                    started[started_queue.get()] = time.monotonic()
+                running = [started[k] for k in in_flight.values() if k in started]
+                wait = 1.0 if len(running) < len(in_flight) else None  # poll for starts
+                if running:
+                    left = min(running) + limit + KILL_GRACE_S - time.monotonic()
+                    wait = max(0.0, left if wait is None else min(wait, left))
             done, _ = cf.wait(in_flight, timeout=wait, return_when=cf.FIRST_COMPLETED)
             if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                 return _harvest(in_flight, remaining, finish, fail)
             for future in done:
-                key, _ = in_flight.pop(future)
+                key = in_flight.pop(future)
                 error = future.exception()
                 if error is None:
                     finish(remaining.pop(key), future.result())
@@ -815,11 +868,14 @@ def _pool_round(
                     fail(remaining.pop(key), error)
             if limit is not None:
                 now = time.monotonic()
-                stuck = [f for f, (_, t) in in_flight.items() if now >= t + limit + KILL_GRACE_S]
+                stuck = [
+                    f
+                    for f, key in in_flight.items()
+                    if key in started and now >= started[key] + limit + KILL_GRACE_S
+                ]
                 if stuck:  # deaf to its alarm (native code): kill the pool, rerun the others
                     for future in stuck:
-                        key, _ = in_flight.pop(future)
-                        fail(remaining.pop(key), JobTimeout(limit, True))
+                        fail(remaining.pop(in_flight.pop(future)), JobTimeout(limit, True))
                     _harvest(in_flight, remaining, finish, fail)
                     return None
         clean = True
@@ -831,7 +887,7 @@ def _pool_round(
 def _run_on_pool(
     pending: Mapping[str, JobSpec],
     workers: int,
-    warm: tuple[tuple[str, ...], bool],
+    warm: Warm,
     job: Callable[[dict[str, Any]], dict[str, Any]],
     finish: Callable[[JobSpec, dict[str, Any]], None],
     fail: Callable[[JobSpec, BaseException | str], None],
@@ -916,7 +972,12 @@ def execute(
     done = store.load()
     pending = {spec.key: spec for spec in specs if spec.key not in done}
     kinds = _kinds(list(pending.values()))
-    warm = (tuple(sorted({spec.env_id for spec in pending.values() if spec.env_id})), "rl" in kinds)
+    warm: Warm = (
+        tuple(sorted({spec.env_id for spec in pending.values() if spec.env_id})),
+        "rl" in kinds,
+        tuple(sorted({spec.problem for spec in pending.values() if not spec.env_id})),
+        tuple(sorted({spec.optimizer for spec in pending.values()})),
+    )
     failures: list[JobFailure] = []
     finished = 0
 
@@ -986,7 +1047,7 @@ def _run_on_dask(
     scheduler: str,
     connect_timeout: float,
     worker_timeout: float,
-    warm: tuple[tuple[str, ...], bool],
+    warm: Warm,
     job: Callable[[dict[str, Any]], dict[str, Any]],
     finish: Callable[[JobSpec, dict[str, Any]], None],
     fail: Callable[[JobSpec, BaseException | str], None],
