@@ -242,7 +242,8 @@ def test_a_signal_stops_the_workers_at_once_and_keeps_the_finished_runs(
             os.killpg(process.pid, signal.SIGKILL)
     assert process.returncode == 128 + signum, stderr
     assert "Traceback" not in stderr
-    assert f"interrupted by {signal.Signals(signum).name}: stopped the workers; 0 run(s)" in stderr
+    name = signal.Signals(signum).name
+    assert f"interrupted by {name}: stopped the workers; 2 run(s) finished" in stderr
     _, alive = psutil.wait_procs(children, timeout=10)
     assert not alive, f"orphaned: {alive}"
     assert sorted(r["optimizer"] for r in _lines(out / "runs.jsonl")) == ["h-slow", "h-slow"]
