@@ -204,6 +204,30 @@ def test_a_job_deaf_to_its_time_limit_has_its_worker_killed(tmp_path, monkeypatc
     assert sorted(r["seed"] for r in _lines(store.path)) == [0, 2]
 
 
+def hang_on_seed_0(spec: dict) -> dict:
+    """The job, except that seed 0 sleeps for ever, swallowing every Exception."""
+    while spec["seed"] == 0:
+        try:
+            time.sleep(1)
+        except Exception:
+            pass
+    return run_job(spec)
+
+
+@pytest.mark.timeout(120)
+def test_an_in_process_job_is_stopped_at_its_time_limit(tmp_path):
+    specs = [
+        JobSpec("random", seed, 40, "", mount_env.__version__, problem="paper") for seed in (0, 1)
+    ]
+    store = RunStore(tmp_path / "runs.jsonl")
+    handler = signal.getsignal(signal.SIGALRM)
+    with pytest.raises(JobsFailed, match="random seed 0 on problem paper: ran longer than its time "
+                       "limit of 2 s"):  # fmt: skip
+        execute(specs, store, workers=1, progress=False, job=hang_on_seed_0, job_timeout=2.0)
+    assert [r["seed"] for r in _lines(store.path)] == [1]
+    assert signal.getsignal(signal.SIGALRM) is handler  # the caller's alarm is left as it was
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(
     ("signum", "group"),

@@ -659,12 +659,16 @@ def _timed_job(
         raise JobTimeout(limit, False)
 
     previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, limit)
+    start = time.monotonic()
+    outer, interval = signal.setitimer(signal.ITIMER_REAL, limit)
     try:
         return job(spec)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+        if outer > 0:  # the caller's own alarm (pytest-timeout's): re-armed for what is left
+            left = max(outer - (time.monotonic() - start), 1e-3)
+            signal.setitimer(signal.ITIMER_REAL, left, interval)
 
 
 def _error_line(error: BaseException | str) -> str:
