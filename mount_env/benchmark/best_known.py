@@ -46,6 +46,7 @@ import numpy as np
 from .comparison import BEST_KNOWN_PATH, DEFAULT_ENV, _single_step_env, _version, read_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_JOB_TIMEOUT_S,
     DEFAULT_WORKER_TIMEOUT_S,
     ENV_PROBLEMS,
     JobSpec,
@@ -186,6 +187,7 @@ class BestKnownSettings:
     """Replace an entry even by a worse one (``--force``); otherwise only a better one does."""
     update: bool = False
     """Allow writing into a committed best-known file (``--update``)."""
+    job_timeout: float = DEFAULT_JOB_TIMEOUT_S
 
     @property
     def report_path(self) -> Path:
