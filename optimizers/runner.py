@@ -31,7 +31,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .base import BudgetedObjective, BudgetExhausted, Optimizer, RunResult, _is_int
+from .base import (
+    BudgetedObjective,
+    BudgetExhausted,
+    ConstrainedValues,
+    Optimizer,
+    RunResult,
+    _is_int,
+)
 from .registry import get
 
 __all__ = [
@@ -258,20 +265,49 @@ class BudgetedEnv(gym.Wrapper):
     """An environment whose every step is charged to a :class:`BudgetedObjective` and recorded.
 
     The RL plugins train on this, so their environment steps are the budget's evaluations.
+
+    On a constrained design environment (one with ``constrained_batch``, which :func:`run` then
+    scores with) a step is recorded as that environment scores a batch: the step's value and
+    constraints with −reward as the penalised value. Plain −rewards there would record a
+    constrained problem as unconstrained (m = 0), and the run would fail at the first batched
+    evaluation (the final policy's), which reports the m constraints.
     """
 
     def __init__(self, env: gym.Env, objective: BudgetedObjective) -> None:
         super().__init__(env)
         self.objective = objective
 
+    def _scored(self, action: np.ndarray, reward: float, info: Any) -> Any:
+        """The step as the objective records it: −reward, or value, constraints and −reward."""
+        penalized = np.array([-reward])
+        unwrapped = self.env.unwrapped
+        constrained = getattr(unwrapped, "constrained_batch", None)
+        if self.objective.designs_from_steps or not callable(constrained):
+            return penalized
+        names = getattr(unwrapped, "constraint_names", None)
+        reported = info.get("constraints") if isinstance(info, dict) else None
+        if (
+            names is not None
+            and isinstance(reported, dict)
+            and "value" in info
+            and all(name in reported for name in names)
+        ):
+            value = np.array([float(info["value"])])
+            g = np.array([[float(reported[name]) for name in names]]).reshape(1, len(names))
+        else:  # the step's info does not say: score the action as run() does (state untouched)
+            scored = constrained(action[None, :])
+            value, g = np.asarray(scored.value, dtype=float), scored.constraints
+        return ConstrainedValues(value, np.asarray(g, dtype=float), penalized)
+
     def step(self, action: Any) -> Any:
         out: list[Any] = []
         objective = self.objective
         before = objective.best_value
 
-        def one_step(X: np.ndarray) -> np.ndarray:
-            out[:] = self.env.step(X[0].astype(self.env.action_space.dtype))
-            return np.array([-float(out[1])])
+        def one_step(X: np.ndarray) -> Any:
+            a = X[0].astype(self.env.action_space.dtype)
+            out[:] = self.env.step(a)
+            return self._scored(a, float(out[1]), out[4] if len(out) > 4 else None)
 
         objective.evaluate(np.asarray(action, dtype=float).reshape(1, -1), one_step)
         if objective.designs_from_steps:  # the action was a move: keep the design it reached
