@@ -12,12 +12,14 @@ This works because the vector twins autoreset in the same step (``AutoresetMode.
 ``DummyVecEnv`` does: the step's info of an ended episode sits in ``infos["final_info"]``, its
 last observation in ``infos["final_obs"]`` and the new episode's reset info in ``infos``.
 
-Importing this module imports stable-baselines3 (and torch); ``import mount_env`` does not.
+Importing this module imports stable-baselines3 (and torch); ``import mount_env`` does not. That
+import leaves Python's and numpy's global random states as they were.
 """
 
 from __future__ import annotations
 
 import numbers
+import random
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -25,9 +27,21 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from .envs import ENV_IDS
+
+# SB3's first import draws from Python's global ``random``: this import must leave it as it was.
+_caller_random = random.getstate(), np.random.get_state()  # noqa: NPY002
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import (
+        VecEnv,
+        VecEnvIndices,
+        VecEnvStepReturn,
+    )
+finally:
+    random.setstate(_caller_random[0])
+    np.random.set_state(_caller_random[1])  # noqa: NPY002
+    del _caller_random
 
 __all__ = ["MountVecEnv", "make_vec_env"]
 

@@ -24,7 +24,9 @@ from __future__ import annotations
 import abc
 import math
 import numbers
-from collections.abc import Callable, Mapping, Sequence
+import random
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
@@ -50,6 +52,22 @@ BOX_TOLERANCE = 1e-9
 
 class BudgetExhausted(Exception):
     """Raised by the budget wrapper once the budget is spent; the runner catches it."""
+
+
+@contextmanager
+def global_random_kept() -> Iterator[None]:
+    """Put Python's and numpy's legacy global random states back as they were on leaving.
+
+    Importing some libraries draws from them (nevergrad draws constants at import, SB3's import
+    seeds or draws from ``random``); the plugins import those libraries lazily, inside a user's
+    run, where nothing may move the user's global random state.
+    """
+    saved = random.getstate(), np.random.get_state()  # noqa: NPY002  (saving it is the point)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])  # noqa: NPY002
 
 
 # ---------------------------------------------------------------------------------------------

@@ -7,7 +7,9 @@ Third-party packages declare, in their pyproject.toml::
 
 The entry points are loaded lazily, the first time the registry is asked for anything. An entry
 point may name an :class:`~optimizers.base.Optimizer` subclass (registered under the entry-point
-name) or a module whose import registers its classes with :func:`register`.
+name) or a module whose import registers its classes with :func:`register`. Python's and numpy's
+global random states are put back after each load: a plugin's import (nevergrad's draws from
+both) must not move the user's.
 
 A plugin that fails to load or register is *broken*, and affects only itself: :func:`available`
 lists it with status ``broken: <reason>``, and naming it (:func:`get`, and so ``run`` and
@@ -32,7 +34,7 @@ from collections.abc import Callable, Mapping
 from types import MappingProxyType, ModuleType
 from typing import Any, NamedTuple, TypeVar
 
-from .base import KINDS, Optimizer, Option
+from .base import KINDS, Optimizer, Option, global_random_kept
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -232,7 +234,8 @@ def _load_one(ep: importlib.metadata.EntryPoint) -> None:
     """Load and register one entry point; any failure becomes a :class:`PluginError`."""
     label = f"entry point {ep.name!r} = {ep.value!r} (group {ENTRY_POINT_GROUP!r})"
     try:
-        obj = ep.load()
+        with global_random_kept():  # a plugin's import (nevergrad's) may draw from them
+            obj = ep.load()
     except OptionalDependencyMissing:
         raise
     except Exception as exc:

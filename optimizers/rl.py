@@ -18,14 +18,14 @@ the objective) trains only with ``n_envs`` = 1.
 
 SB3 seeds Python's, numpy's and torch's global generators from its ``seed``; those states are
 saved and restored around the run, so a run leaves the caller's global random state as it was.
-stable-baselines3 (and torch) are imported only when an RL run starts.
+stable-baselines3 (and torch) are imported only when an RL run starts, inside that guard (SB3's
+import draws from Python's ``random``).
 """
 
 from __future__ import annotations
 
 import abc
 import functools
-import random
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, ClassVar
@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from .base import BudgetedObjective, Optimizer, Option
+from .base import BudgetedObjective, Optimizer, Option, global_random_kept
 from .registry import register
 from .runner import BudgetedEnv
 
@@ -133,20 +133,22 @@ def _objective_vec_env_class() -> type:
 
 @contextmanager
 def _isolated_global_state() -> Iterator[None]:
-    """Save and restore the global RNGs SB3 seeds; one torch thread suits these tiny networks."""
-    import torch
+    """Save and restore the global RNGs SB3 seeds; one torch thread suits these tiny networks.
 
-    # the legacy global state is exactly what SB3 touches, so it is what we save
-    saved = random.getstate(), np.random.get_state(), torch.get_rng_state()  # noqa: NPY002
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        random.setstate(saved[0])
-        np.random.set_state(saved[1])  # noqa: NPY002
-        torch.set_rng_state(saved[2])
-        torch.set_num_threads(threads)
+    Python's and numpy's states are saved before torch and SB3 are imported: SB3's first import
+    draws from ``random``.
+    """
+    with global_random_kept():
+        import torch
+
+        torch_state = torch.get_rng_state()
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            torch.set_rng_state(torch_state)
+            torch.set_num_threads(threads)
 
 
 _COMMON: dict[str, Option] = {
@@ -171,6 +173,10 @@ class _StableBaselines(Optimizer):
         """The SB3 model, built on ``env`` with ``seed``."""
 
     def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
+        with _isolated_global_state():
+            self._optimize(objective, env)
+
+    def _optimize(self, objective: BudgetedObjective, env: Any) -> None:
         from stable_baselines3.common.callbacks import BaseCallback
 
         class StopAfter(BaseCallback):
@@ -199,15 +205,14 @@ class _StableBaselines(Optimizer):
             train_env = OneStepEnv(objective)
         seed = int(self.rng.integers(2**31 - 1))
         self.extra["training_steps"] = train_steps
-        with _isolated_global_state():
-            model = self._model(train_env, seed, train_steps)
-            if train_steps > 0:
-                model.learn(total_timesteps=train_steps, callback=StopAfter(train_steps))
-            if n_envs > 1:
-                obs = np.zeros(1, dtype=np.float32)
-            else:
-                obs, _ = train_env.reset()
-            action, _ = model.predict(obs, deterministic=True)
+        model = self._model(train_env, seed, train_steps)
+        if train_steps > 0:
+            model.learn(total_timesteps=train_steps, callback=StopAfter(train_steps))
+        if n_envs > 1:
+            obs = np.zeros(1, dtype=np.float32)
+        else:
+            obs, _ = train_env.reset()
+        action, _ = model.predict(obs, deterministic=True)
         action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
         self.extra["final_action"] = action[0].tolist()
         if objective.designs_from_steps:  # a move: step it, and report the design it reaches

@@ -10,7 +10,8 @@ a meta-model, a portfolio, ...). Four things make it behave like a built-in:
   some DE and portfolio variants; nevergrad issue 966), and its module draws constants from it
   at import. So every call into nevergrad (building, ask, tell) runs with a private global state
   seeded from ``self.rng``, swapped in for the call and out after it, and the import runs with a
-  fixed one; the caller's global state is put back each time, and the objective is evaluated
+  fixed one (and Python's ``random``, which the import also draws from, is put back after it);
+  the caller's global state is put back each time, and the objective is evaluated
   under it. One seed then gives one run whatever the caller's global state, which is left as it
   was. (The swap is process-wide for its duration: threads drawing from numpy's global
   generator at the same moment would see it.)
@@ -53,7 +54,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..base import AskTellOptimizer, BudgetedObjective, Option
+from ..base import AskTellOptimizer, BudgetedObjective, Option, global_random_kept
 from ..registry import requires
 
 #: The global state nevergrad is imported under: its import draws constants from it.
@@ -74,7 +75,8 @@ def _swap_global_state(state: Any) -> Any:
 def _import_nevergrad() -> Any:
     caller = _swap_global_state(np.random.RandomState(IMPORT_SEED).get_state())
     try:
-        return requires("nevergrad")
+        with global_random_kept():  # its import also draws from Python's ``random``
+            return requires("nevergrad")
     finally:
         _swap_global_state(caller)
 
