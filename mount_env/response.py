@@ -1020,6 +1020,13 @@ class RK45Result:
         return float(self.mount_peaks(since_s).max())
 
 
+#: The most samples :func:`simulate_rk45` returns without ``t_eval``: 2**22, over a gigabyte of
+#: histories (time, state, velocity, mount displacements, and solve_ivp's copies). More would
+#: die in a MemoryError (or swap the machine first) after a long integration; a fixed limit, the
+#: same on every machine.
+MAX_RK45_SAMPLES = 2**22
+
+
 def simulate_rk45(
     design: np.ndarray,
     engine: EngineSpec = PAPER_ENGINE,
@@ -1038,11 +1045,14 @@ def simulate_rk45(
     It starts from rest unless ``initial_state`` = (q, q̇), shape (12,), is given (for instance
     ``steady_state(design).state(0.0)``). The force is f(t) minus its mean over its period, the
     same dynamic excitation the harmonic solver uses. Histories are sampled at ``t_eval`` or, by
-    default, ``samples_per_period`` times per period (720° with a pressure cycle, else 360°).
+    default, ``samples_per_period`` times per period (720° with a pressure cycle, else 360°), at
+    most :data:`MAX_RK45_SAMPLES` samples in all.
     """
     batch = _one_design(design, engine, space)
     duration_s = real_scalar(duration_s, "duration_s", above=0.0)
     samples_per_period = integer(samples_per_period, "samples_per_period", at_least=2)
+    if t_eval is None:
+        _check_rk45_samples(duration_s, samples_per_period, engine.period_s)
     rtol = real_scalar(rtol, "rtol", above=0.0)
     atol = real_scalar(atol, "atol", above=0.0)
     max_step = real_scalar(max_step, "max_step", above=0.0, allow_inf=True)
@@ -1080,7 +1090,7 @@ def simulate_rk45(
         return np.concatenate([v, mass_inv @ (f - damping @ v - stiffness @ q)])
 
     if t_eval is None:
-        n = max(2, int(np.ceil(duration_s / engine.period_s * samples_per_period)) + 1)
+        n = _rk45_samples(duration_s, samples_per_period, engine.period_s)
         t_eval = np.linspace(0.0, duration_s, n)
     solution = solve_ivp(
         rhs,
@@ -1102,3 +1112,26 @@ def simulate_rk45(
         mount_displacements=np.einsum("mcj,nj->nmc", maps, q),
         n_evaluations=int(solution.nfev),
     )
+
+
+def _rk45_samples(duration_s: float, samples_per_period: int, period_s: float) -> int:
+    """The default number of samples: ``samples_per_period`` per period over ``duration_s``."""
+    return max(2, int(np.ceil(duration_s / period_s * samples_per_period)) + 1)
+
+
+def _check_rk45_samples(duration_s: float, samples_per_period: int, period_s: float) -> None:
+    """Refuse default sampling beyond :data:`MAX_RK45_SAMPLES`, naming what to lower."""
+    args = duration_s, samples_per_period, period_s
+    if samples_per_period > MAX_RK45_SAMPLES:  # before a float product could overflow
+        raise ValueError(
+            f"samples_per_period must be an integer in [2, {MAX_RK45_SAMPLES}] (2**22, the most "
+            f"samples simulate_rk45 returns), got {samples_per_period!r}"
+        )
+    samples = duration_s / period_s * samples_per_period  # a float, inf for a huge duration
+    if not samples <= MAX_RK45_SAMPLES or _rk45_samples(*args) > MAX_RK45_SAMPLES:
+        raise ValueError(
+            f"duration_s={duration_s!r} with samples_per_period={samples_per_period!r} gives "
+            f"{samples + 1.0:.6g} samples ({duration_s / period_s:.6g} periods of "
+            f"{period_s:.6g} s); allowed: at most {MAX_RK45_SAMPLES} (2**22, over a gigabyte of "
+            "histories). Lower duration_s or samples_per_period, or pass t_eval"
+        )

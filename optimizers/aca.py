@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import AskTellOptimizer, Option, option_error
+from .base import AskTellOptimizer, Option, check_size, option_error
 from .registry import register
 
 __all__ = [
@@ -249,6 +249,7 @@ class AntColony(AskTellOptimizer):
         if options["k1"] <= options["k2"]:
             raise option_error(cls.name, "k1", options["k1"], f"k1 > k2 = {options['k2']}")
         n = options["n_ants"]
+        check_size(cls.name or cls.__name__, "n_ants", n, n, dim, "a colony (n_ants points)")
         n_sup, n_cross, n_diff = colony_sizes(
             n, options["superior_fraction"], options["crossover_fraction"]
         )

@@ -180,6 +180,31 @@ def option_error(owner: str, name: str, value: Any, allowed: str) -> ValueError:
     return ValueError(f"{owner}: option {name!r}={value!r} is not allowed; expected {allowed}")
 
 
+#: The most numbers one array of points an optimiser builds may hold: 2**26 float64, 512 MiB
+#: (7.4 million designs of the paper's nine variables). It bounds the size options (batch,
+#: population, colony), which would otherwise die in a MemoryError, or first swap the machine,
+#: for sizes nobody can evaluate in one call. A fixed limit, not this machine's free memory, so
+#: that an option accepted on one machine is accepted on all (jobs travel to pool workers and
+#: Dask clusters).
+MAX_POINT_NUMBERS = 2**26
+
+
+def check_size(owner: str, name: str, value: int, rows: int, dim: int, what: str) -> None:
+    """Refuse a size option that makes an array of more than :data:`MAX_POINT_NUMBERS` numbers.
+
+    ``rows`` is the number of points of ``dim`` numbers the option makes the optimiser build in
+    one array; ``what`` names that array and how it follows from the option (for the message).
+    """
+    if rows * dim > MAX_POINT_NUMBERS:
+        raise option_error(
+            owner,
+            name,
+            value,
+            f"{what} of at most {MAX_POINT_NUMBERS // dim} points at dim={dim} (2**26 numbers, "
+            f"512 MiB of float64, in one array); this one would have {rows} points",
+        )
+
+
 # ---------------------------------------------------------------------------------------------
 # Constrained values
 # ---------------------------------------------------------------------------------------------

@@ -44,7 +44,7 @@ from typing import Any, ClassVar
 import cma
 import numpy as np
 
-from .base import AskTellOptimizer, Option, option_error
+from .base import AskTellOptimizer, Option, check_size, option_error
 from .registry import register
 
 # pycma's augmented Lagrangian builds its loggers (and creates ./outcmaes/) in its constructor,
@@ -107,6 +107,17 @@ class CMAES(AskTellOptimizer):
 
     @classmethod
     def check_options(cls, options: dict[str, Any], dim: int, budget: int) -> None:
+        owner, popsize = cls.name or cls.__name__, options["popsize"]
+        if popsize is not None:
+            if popsize > budget:  # never evaluated in full, so never told: no CMA-ES at all
+                raise option_error(
+                    owner,
+                    "popsize",
+                    popsize,
+                    f"at most the budget, {budget} (a larger first population is never "
+                    "evaluated in full, so CMA-ES never updates), or None",
+                )
+            check_size(owner, "popsize", popsize, popsize, dim, "a population (popsize points)")
         if options["bipop"] and not options["restarts"]:
             raise option_error(
                 cls.name or cls.__name__,

@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from .base import BudgetedObjective, Optimizer, Option
+from .base import BudgetedObjective, Optimizer, Option, check_size
 from .registry import register
 
 __all__ = ["DifferentialEvolution"]
@@ -66,6 +66,13 @@ class DifferentialEvolution(Optimizer):
             choices=("latinhypercube", "sobol", "halton", "random"),
         ),
     }
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any], dim: int, budget: int) -> None:
+        size = options["popsize"]
+        rows = max(5, size * dim)  # scipy's population
+        what = "a population (max(5, popsize x dim) points)"
+        check_size(cls.name or cls.__name__, "popsize", size, rows, dim, what)
 
     def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
         c = self.config
