@@ -4,6 +4,9 @@ The agent trains on the environment (or, for a plain objective, on a one-step en
 action is the point and whose observation is constant) for budget − 1 steps; the last evaluation
 is the final deterministic policy's action. So the environment steps are exactly the budget, and
 the result is the best design seen in training, with the final policy reported in ``extra``.
+On a constrained design environment every training step is recorded with its constraints, as the
+environment's ``constrained_batch`` scores it (:class:`~optimizers.runner.BudgetedEnv`), so the
+result reports feasibility whatever ``n_envs``.
 
 On a sequential environment (``EngineMountRefine-v0``: the action is a move, not a design) the
 agent trains on its steps all the same; the runner then reports the best design *visited*
