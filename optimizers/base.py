@@ -24,7 +24,9 @@ from __future__ import annotations
 import abc
 import math
 import numbers
-from collections.abc import Callable, Mapping, Sequence
+import random
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
@@ -73,6 +75,22 @@ def _spending_counter(budget: int) -> Callable[..., int]:
         return spent
 
     return charge
+
+
+@contextmanager
+def global_random_kept() -> Iterator[None]:
+    """Put Python's and numpy's legacy global random states back as they were on leaving.
+
+    Importing some libraries draws from them (nevergrad draws constants at import, SB3's import
+    seeds or draws from ``random``); the plugins import those libraries lazily, inside a user's
+    run, where nothing may move the user's global random state.
+    """
+    saved = random.getstate(), np.random.get_state()  # noqa: NPY002  (saving it is the point)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])  # noqa: NPY002
 
 
 # ---------------------------------------------------------------------------------------------
@@ -183,6 +201,31 @@ class Option:
 def option_error(owner: str, name: str, value: Any, allowed: str) -> ValueError:
     """The one wording of a bad option: who, which option, which value, what is allowed."""
     return ValueError(f"{owner}: option {name!r}={value!r} is not allowed; expected {allowed}")
+
+
+#: The most numbers one array of points an optimiser builds may hold: 2**26 float64, 512 MiB
+#: (7.4 million designs of the paper's nine variables). It bounds the size options (batch,
+#: population, colony), which would otherwise die in a MemoryError, or first swap the machine,
+#: for sizes nobody can evaluate in one call. A fixed limit, not this machine's free memory, so
+#: that an option accepted on one machine is accepted on all (jobs travel to pool workers and
+#: Dask clusters).
+MAX_POINT_NUMBERS = 2**26
+
+
+def check_size(owner: str, name: str, value: int, rows: int, dim: int, what: str) -> None:
+    """Refuse a size option that makes an array of more than :data:`MAX_POINT_NUMBERS` numbers.
+
+    ``rows`` is the number of points of ``dim`` numbers the option makes the optimiser build in
+    one array; ``what`` names that array and how it follows from the option (for the message).
+    """
+    if rows * dim > MAX_POINT_NUMBERS:
+        raise option_error(
+            owner,
+            name,
+            value,
+            f"{what} of at most {MAX_POINT_NUMBERS // dim} points at dim={dim} (2**26 numbers, "
+            f"512 MiB of float64, in one array); this one would have {rows} points",
+        )
 
 
 # ---------------------------------------------------------------------------------------------
