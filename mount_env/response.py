@@ -13,7 +13,9 @@ paper's engine).
 
 from __future__ import annotations
 
+import math
 import os
+import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -301,13 +303,30 @@ def _numba_available() -> bool:
     return True
 
 
+_BACKEND_VARIABLE = "MOUNT_ENV_BACKEND"
+
+
+def _backend_setting() -> str:
+    """$MOUNT_ENV_BACKEND, "auto" when unset, read anew on every call.
+
+    ``os.environ.get`` raises and catches two KeyErrors when the variable is unset (the common
+    case), about 5 µs of a 50 µs one-design call; the mapping's own store answers without them.
+    """
+    environ = os.environ
+    try:
+        raw = environ._data.get(environ.encodekey(_BACKEND_VARIABLE))  # type: ignore[attr-defined]
+    except AttributeError:  # not CPython's os._Environ: the public way
+        return environ.get(_BACKEND_VARIABLE, "auto")
+    return "auto" if raw is None else environ.decodevalue(raw)  # type: ignore[attr-defined]
+
+
 def _resolve_backend(backend: str | None) -> str:
     """``None`` reads $MOUNT_ENV_BACKEND (default "auto"); "auto" takes numba when it imports.
 
     "numpy" runs the kernel's own source in the interpreter: the same algorithm, about a
     thousand times slower, for machines without numba and for the tests that compare the two.
     """
-    name = os.environ.get("MOUNT_ENV_BACKEND", "auto") if backend is None else backend
+    name = _backend_setting() if backend is None else backend
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
     if name == "auto":
@@ -592,6 +611,9 @@ def evaluate(
     """
     with_frequencies = _check_flag(with_frequencies, "with_frequencies")
     with_forces = _check_flag(with_forces, "with_forces")
+    one = _fast_one(designs, engine, space, backend, with_forces)
+    if one is not None:
+        return _evaluation(one.batch, one.engines, one.solution, with_frequencies, with_forces)
     batch = _as_batch(designs, engine, space)
     return _evaluate_batch(batch, engine, with_frequencies, with_forces, _resolve_backend(backend))
 
@@ -623,6 +645,17 @@ def _evaluate_batch(
     if batch.designs.shape[0] == 0:  # the solver's reshapes need a design; keep the shapes
         return _empty(batch, with_frequencies, with_forces)
     solution = _solve(batch, engines, backend, want_forces=with_forces)
+    return _evaluation(batch, engines, solution, with_frequencies, with_forces)
+
+
+def _evaluation(
+    batch: _Batch,
+    engines: _Engines,
+    solution: _Solution,
+    with_frequencies: bool,
+    with_forces: bool,
+) -> Evaluation:
+    """The figures of merit from the kernel's solution (the general and one-design paths)."""
     peaks = solution.peaks
     forces = solution.force_peaks
     force_fields = (forces, forces.max(axis=-1)) if with_forces else (None, None)
@@ -651,6 +684,189 @@ def _unbatch(value: np.ndarray, single: bool) -> np.ndarray:
     return value[0] if single else value
 
 
+# One design, one engine: the per-call path ----------------------------------------------------
+#
+# An optimiser or an environment asks for one design at a time, and the general path's Python
+# (checks written for batches, the layout message, three einsums, per-batch error scans) costs ten
+# times the kernel then. This path takes only inputs the general checks would accept, runs the
+# same arithmetic on the same arrays (so the same bits), and hands everything else, including every
+# input that the general path refuses and every result that needs its error messages, back to it.
+
+
+_NO_Q = np.empty((0, 0, 6), dtype=complex)
+"""The kernel's Q output when Q is not wanted: it writes none of it."""
+
+
+@cache
+def _compiled() -> types.ModuleType:
+    """:mod:`mount_env._fast`, imported once (an import statement per call costs a microsecond)."""
+    from . import _fast
+
+    return _fast
+
+
+class _OneDesign(NamedTuple):
+    """What the one-design path reads for one (engine, space) pair, built once."""
+
+    space: DesignSpace
+    engines: _Engines
+    engine_forces: np.ndarray
+    """Σ_s scales_s parts_s of :func:`excitation.combine`: the part of the force harmonics that
+    does not depend on the design, computed by the same einsum."""
+    balance_scale: np.ndarray
+    """ω² U_b as ``combine`` broadcasts it, (1, 1)."""
+    plain: bool
+    """False when the general path must run anyway: the resonance check applies to this
+    engine (β_d ω below :data:`_RESONANCE_DAMPING`)."""
+    quiet: bool
+    """Whether the harmonics of any lead angles stay far below overflow (|cos|, |sin| ≤ 1), so
+    that no floating-point warning can arise and ``np.errstate`` (2 µs) can be skipped."""
+
+
+_ONE_DESIGN_SPACES = 16
+"""Spaces remembered per engine by the one-design path (a new space beyond that starts over)."""
+
+
+def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesign | None:
+    """The cached set-up for (engine, space), or None when the general path must decide.
+
+    Keyed by the space's identity: the entry holds the space, so the id cannot be reused while
+    the entry exists, and hashing a frozen DesignSpace on every call would cost microseconds.
+    """
+    if space is None:
+        space = _default_space(engine.n_cylinders)
+    elif type(space) is not DesignSpace or space.n_cylinders != engine.n_cylinders:
+        return None
+    store = cached(engine, "one_design", lambda _: {})
+    entry = store.get(id(space))
+    if entry is None or entry.space is not space:
+        if len(store) >= _ONE_DESIGN_SPACES:
+            store.clear()
+        engines = _engines(engine, 1)
+        parts, _, scales, balance_scale = engines.forces
+        with np.errstate(over="ignore", invalid="ignore"):
+            engine_forces = np.einsum("...j,jkc->...kc", scales, parts)
+        plain = bool(np.min(engines.beta * engines.omega) >= _RESONANCE_DAMPING)
+        scale = np.asarray(balance_scale)[..., None, None]
+        _, (real, imag), _, _ = engines.forces
+        with np.errstate(all="ignore"):
+            reach = real.shape[0] * max(np.abs(real).max(), np.abs(imag).max(), 0.0)
+            bound = reach * np.abs(scale).max() + np.abs(engine_forces).max()
+        quiet = bool(np.isfinite(bound) and bound < 1e300)
+        entry = _OneDesign(space, engines, engine_forces, scale, plain, quiet)
+        store[id(space)] = entry
+    return entry
+
+
+def _fast_one(
+    design: object,
+    engine: object,
+    space: DesignSpace | None,
+    backend: str | None,
+    want_forces: bool,
+) -> _OneSolution | None:
+    """:func:`_solve_one` when the compiled kernel is asked for (a backend the general path
+    would refuse goes to it, so that its checks run in their order and say what is wrong)."""
+    name = _backend_setting() if backend is None else backend
+    if name not in ("auto", "numba") or not _numba_available():
+        return None
+    return _solve_one(design, engine, space, "numba", want_forces)
+
+
+def _one_design_forces(
+    leads_deg: np.ndarray, real: np.ndarray, imag: np.ndarray, setup: _OneDesign
+) -> np.ndarray:
+    """:func:`excitation.combine` step by step, its design-free term taken from the set-up:
+    the same operations on the same arrays, so the same bits."""
+    lead_rad = np.deg2rad(leads_deg)
+    trig = np.concatenate([np.cos(lead_rad), np.sin(lead_rad)], axis=-1)
+    forces = np.empty((1, *real.shape[1:]), dtype=complex)
+    forces.real = np.einsum("...j,jkc->...kc", trig, real)
+    forces.imag = np.einsum("...j,jkc->...kc", trig, imag)
+    forces *= setup.balance_scale
+    forces += setup.engine_forces
+    return forces
+
+
+class _OneSolution(NamedTuple):
+    batch: _Batch
+    engines: _Engines
+    solution: _Solution
+
+
+def _solve_one(
+    design: object,
+    engine: object,
+    space: DesignSpace | None,
+    backend: str,
+    want_forces: bool,
+) -> _OneSolution | None:
+    """The kernel on one checked design, or None: then the general path gives the answer (or
+    the error) instead. A design (d,) or a batch of one (1, d), float64, finite, one engine."""
+    if not (
+        type(design) is np.ndarray
+        and design.dtype == np.float64
+        and type(engine) is EngineSpec
+        and backend == "numba"
+    ):
+        return None
+    setup = _one_design_setup(engine, space)
+    if setup is None or not setup.plain:
+        return None
+    space = setup.space
+    dim = space.dim
+    if design.shape == (dim,):
+        row = design[None, :]
+    elif design.shape == (1, dim):
+        row = design
+    else:
+        return None
+    # Finite entries only: a NaN or an inf makes the product NaN or inf (and a huge finite design
+    # whose product overflows just takes the general path, which accepts it).
+    flat = design if design.ndim == 1 else design[0]
+    if not math.isfinite(float(flat.dot(flat))):
+        return None
+    parts = space._cut(row)  # the checks of DesignSpace.split were just made
+    if parts.stiffness_n_m is not None and not parts.stiffness_n_m.min() > 0.0:
+        return None
+    engines = setup.engines
+    n_mounts = parts.positions_m.shape[1]
+    # K, D_i and P_i in one buffer, so that one sum tells whether all are finite.
+    out = np.empty(36 + 2 * n_mounts)
+    stiffness = out[:36].reshape(1, 6, 6)
+    peaks = out[36 : 36 + n_mounts].reshape(1, n_mounts)
+    force_peaks = out[36 + n_mounts :].reshape(1, n_mounts)
+    _, (real, imag), _, _ = engines.forces
+    if setup.quiet:
+        forces = _one_design_forces(parts.leads_deg, real, imag, setup)
+    else:
+        with np.errstate(all="ignore"):  # anything non-finite goes back to the general path
+            forces = _one_design_forces(parts.leads_deg, real, imag, setup)
+    _compiled()._design_serial(
+        np.ascontiguousarray(parts.positions_m),
+        np.ascontiguousarray(parts.angles_deg),
+        _local_stiffness(parts, engines),
+        forces,
+        engines.multipliers,
+        engines.mass,
+        engines.omega_base,
+        engines.beta,
+        *engines.tables,
+        _NEWTON_STEPS,
+        bool(want_forces),
+        False,
+        stiffness,
+        peaks,
+        force_peaks,
+        _NO_Q,
+        1,
+    )
+    if not math.isfinite(float((out if want_forces else out[: 36 + n_mounts]).sum())):
+        return None
+    solution = _Solution(stiffness, peaks, force_peaks if want_forces else None, None)
+    return _OneSolution(_Batch(row, design.ndim == 1, space, parts), engines, solution)
+
+
 def mount_peaks(
     designs: np.ndarray,
     engine: EngineArg = PAPER_ENGINE,
@@ -659,6 +875,9 @@ def mount_peaks(
     space: DesignSpace | None = None,
 ) -> np.ndarray:
     """Peak displacement D_i of each mount over one period, in metres: shape (..., n_mounts)."""
+    one = _fast_one(designs, engine, space, backend, False)
+    if one is not None:
+        return _unbatch(one.solution.peaks, one.batch.single)
     batch = _as_batch(designs, engine, space)
     result = _evaluate_batch(batch, engine, False, False, _resolve_backend(backend))
     return _unbatch(result.mount_peaks_m, batch.single)
@@ -672,6 +891,11 @@ def peak_displacement(
     space: DesignSpace | None = None,
 ) -> float | np.ndarray:
     """D = max_i D_i in metres: a float for one design (d,), an array (B,) for a batch (B, d)."""
+    one = _fast_one(designs, engine, space, backend, False)
+    if one is not None:
+        if one.batch.single:  # the largest of a few finite floats, exactly as ndarray.max
+            return max(one.solution.peaks[0].tolist())
+        return one.solution.peaks.max(axis=-1)
     batch = _as_batch(designs, engine, space)
     peak = _evaluate_batch(batch, engine, False, False, _resolve_backend(backend)).peak_m
     return float(peak[0]) if batch.single else peak
@@ -688,8 +912,13 @@ def peak_force(
     """P = max_i max_t ‖K_i d_i(t) + C_i ḋ_i(t)‖ in newtons (dynamic part only, docs/model.md §11):
     a float for one design, (B,) for a batch; ``per_mount`` gives P_i, (..., n_mounts)."""
     per_mount = _check_flag(per_mount, "per_mount")
-    batch = _as_batch(designs, engine, space)
-    result = _evaluate_batch(batch, engine, False, True, _resolve_backend(backend))
+    one = _fast_one(designs, engine, space, backend, True)
+    if one is not None:
+        batch = one.batch
+        result = _evaluation(batch, one.engines, one.solution, False, True)
+    else:
+        batch = _as_batch(designs, engine, space)
+        result = _evaluate_batch(batch, engine, False, True, _resolve_backend(backend))
     if per_mount:
         return _unbatch(result.mount_force_peaks_n, batch.single)
     return float(result.peak_force_n[0]) if batch.single else result.peak_force_n
