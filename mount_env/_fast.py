@@ -32,3 +32,68 @@ def run(*args: object) -> None:
 
 harmonic_peaks = nb.njit(cache=True, error_model="numpy")(_kernel.harmonic_peaks)
 stiffness_batch = nb.njit(cache=True, error_model="numpy")(_kernel.stiffness_batch)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def one_design(
+    design: np.ndarray,
+    n_mounts: int,
+    k_local: np.ndarray,
+    forces: np.ndarray,
+    multipliers: np.ndarray,
+    mass: np.ndarray,
+    omega_base: np.ndarray,
+    beta: np.ndarray,
+    cos_table: np.ndarray,
+    sin_table: np.ndarray,
+    newton_steps: int,
+    want_forces: bool,
+    out: np.ndarray,
+) -> bool:
+    """The serial kernel on one design vector (d,), laid out as ``DesignSpace.split`` reads it.
+
+    Writes K, D_i and P_i into ``out`` (36 + 2 n_m,) and returns whether they are all finite
+    (P_i only with ``want_forces``). The copies and checks that a batch of one would cost a few
+    microseconds each in Python happen here instead; the arithmetic is ``design_batch``'s.
+    """
+    positions = np.empty((1, n_mounts, 3))
+    angles = np.empty((1, n_mounts, 3))
+    for m in range(n_mounts):
+        for c in range(3):
+            positions[0, m, c] = design[3 * m + c]
+            angles[0, m, c] = design[3 * n_mounts + 3 * m + c]
+    stiffness = np.empty((1, 6, 6))
+    peaks = np.empty((1, n_mounts))
+    force_peaks = np.empty((1, n_mounts))
+    q = np.empty((0, forces.shape[1], 6), dtype=np.complex128)
+    _design_serial(
+        positions,
+        angles,
+        k_local,
+        forces,
+        multipliers,
+        mass,
+        omega_base,
+        beta,
+        cos_table,
+        sin_table,
+        newton_steps,
+        want_forces,
+        False,
+        stiffness,
+        peaks,
+        force_peaks,
+        q,
+        1,
+    )
+    finite = True
+    for i in range(6):
+        for j in range(6):
+            out[6 * i + j] = stiffness[0, i, j]
+            finite = finite and np.isfinite(stiffness[0, i, j])
+    for m in range(n_mounts):
+        out[36 + m] = peaks[0, m]
+        out[36 + n_mounts + m] = force_peaks[0, m] if want_forces else 0.0
+        finite = finite and np.isfinite(peaks[0, m])
+        finite = finite and (not want_forces or np.isfinite(force_peaks[0, m]))
+    return finite

@@ -613,7 +613,7 @@ def evaluate(
     with_forces = _check_flag(with_forces, "with_forces")
     one = _fast_one(designs, engine, space, backend, with_forces)
     if one is not None:
-        return _evaluation(one.batch, one.engines, one.solution, with_frequencies, with_forces)
+        return _evaluation(one.batch(), one.engines, one.solution, with_frequencies, with_forces)
     batch = _as_batch(designs, engine, space)
     return _evaluate_batch(batch, engine, with_frequencies, with_forces, _resolve_backend(backend))
 
@@ -693,10 +693,6 @@ def _unbatch(value: np.ndarray, single: bool) -> np.ndarray:
 # input that the general path refuses and every result that needs its error messages, back to it.
 
 
-_NO_Q = np.empty((0, 0, 6), dtype=complex)
-"""The kernel's Q output when Q is not wanted: it writes none of it."""
-
-
 @cache
 def _compiled() -> types.ModuleType:
     """:mod:`mount_env._fast`, imported once (an import statement per call costs a microsecond)."""
@@ -718,6 +714,10 @@ class _OneDesign(NamedTuple):
     plain: bool
     """False when the general path must run anyway: the resonance check applies to this
     engine (β_d ω below :data:`_RESONANCE_DAMPING`)."""
+    k_local: np.ndarray | None
+    """The engine's local stiffness for this space's mounts (None: the design's own)."""
+    leads: slice
+    """Where the lead angles sit in a design of this space."""
     quiet: bool
     """Whether the harmonics of any lead angles stay far below overflow (|cos|, |sin| ≤ 1), so
     that no floating-point warning can arise and ``np.errstate`` (2 µs) can be skipped."""
@@ -753,7 +753,15 @@ def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesi
             reach = real.shape[0] * max(np.abs(real).max(), np.abs(imag).max(), 0.0)
             bound = reach * np.abs(scale).max() + np.abs(engine_forces).max()
         quiet = bool(np.isfinite(bound) and bound < 1e300)
-        entry = _OneDesign(space, engines, engine_forces, scale, plain, quiet)
+        if space.stiffness_variables:
+            k_local = None
+        else:
+            try:
+                k_local = _local_stiffness(space._cut(np.zeros((1, space.dim))), engines)
+            except ValueError:  # factors for another number of mounts: the general path says so
+                k_local, plain = None, False
+        leads = slice(6 * space.n_mounts, 6 * space.n_mounts + space.n_cylinders)
+        entry = _OneDesign(space, engines, engine_forces, scale, plain, k_local, leads, quiet)
         store[id(space)] = entry
     return entry
 
@@ -789,9 +797,16 @@ def _one_design_forces(
 
 
 class _OneSolution(NamedTuple):
-    batch: _Batch
+    row: np.ndarray
+    """The design as a batch of one, (1, d)."""
+    single: bool
+    space: DesignSpace
     engines: _Engines
     solution: _Solution
+
+    def batch(self) -> _Batch:
+        """The design as the general path holds it (cut only when a caller needs its parts)."""
+        return _Batch(self.row, self.single, self.space, self.space._cut(self.row))
 
 
 def _solve_one(
@@ -821,31 +836,30 @@ def _solve_one(
         row = design
     else:
         return None
-    # Finite entries only: a NaN or an inf makes the product NaN or inf (and a huge finite design
-    # whose product overflows just takes the general path, which accepts it).
     flat = design if design.ndim == 1 else design[0]
-    if not math.isfinite(float(flat.dot(flat))):
+    if not np.isfinite(flat).all():
         return None
-    parts = space._cut(row)  # the checks of DesignSpace.split were just made
-    if parts.stiffness_n_m is not None and not parts.stiffness_n_m.min() > 0.0:
-        return None
+    if setup.k_local is None:  # stiffness variables: k_local is the design's own
+        parts = space._cut(row)  # the checks of DesignSpace.split were just made
+        if not parts.stiffness_n_m.min() > 0.0:
+            return None
+        k_local = _local_stiffness(parts, setup.engines)
+    else:
+        k_local = setup.k_local
     engines = setup.engines
-    n_mounts = parts.positions_m.shape[1]
-    # K, D_i and P_i in one buffer, so that one sum tells whether all are finite.
-    out = np.empty(36 + 2 * n_mounts)
-    stiffness = out[:36].reshape(1, 6, 6)
-    peaks = out[36 : 36 + n_mounts].reshape(1, n_mounts)
-    force_peaks = out[36 + n_mounts :].reshape(1, n_mounts)
+    n_mounts = space.n_mounts
     _, (real, imag), _, _ = engines.forces
+    leads = row[:, setup.leads]
     if setup.quiet:
-        forces = _one_design_forces(parts.leads_deg, real, imag, setup)
+        forces = _one_design_forces(leads, real, imag, setup)
     else:
         with np.errstate(all="ignore"):  # anything non-finite goes back to the general path
-            forces = _one_design_forces(parts.leads_deg, real, imag, setup)
-    _compiled()._design_serial(
-        np.ascontiguousarray(parts.positions_m),
-        np.ascontiguousarray(parts.angles_deg),
-        _local_stiffness(parts, engines),
+            forces = _one_design_forces(leads, real, imag, setup)
+    out = np.empty(36 + 2 * n_mounts)
+    finite = _compiled().one_design(
+        np.ascontiguousarray(flat),
+        n_mounts,
+        k_local,
         forces,
         engines.multipliers,
         engines.mass,
@@ -854,17 +868,17 @@ def _solve_one(
         *engines.tables,
         _NEWTON_STEPS,
         bool(want_forces),
-        False,
-        stiffness,
-        peaks,
-        force_peaks,
-        _NO_Q,
-        1,
+        out,
     )
-    if not math.isfinite(float((out if want_forces else out[: 36 + n_mounts]).sum())):
+    if not finite:
         return None
-    solution = _Solution(stiffness, peaks, force_peaks if want_forces else None, None)
-    return _OneSolution(_Batch(row, design.ndim == 1, space, parts), engines, solution)
+    solution = _Solution(
+        out[:36].reshape(1, 6, 6),
+        out[36 : 36 + n_mounts].reshape(1, n_mounts),
+        out[36 + n_mounts :].reshape(1, n_mounts) if want_forces else None,
+        None,
+    )
+    return _OneSolution(row, design.ndim == 1, space, engines, solution)
 
 
 def mount_peaks(
@@ -877,7 +891,7 @@ def mount_peaks(
     """Peak displacement D_i of each mount over one period, in metres: shape (..., n_mounts)."""
     one = _fast_one(designs, engine, space, backend, False)
     if one is not None:
-        return _unbatch(one.solution.peaks, one.batch.single)
+        return _unbatch(one.solution.peaks, one.single)
     batch = _as_batch(designs, engine, space)
     result = _evaluate_batch(batch, engine, False, False, _resolve_backend(backend))
     return _unbatch(result.mount_peaks_m, batch.single)
@@ -893,7 +907,7 @@ def peak_displacement(
     """D = max_i D_i in metres: a float for one design (d,), an array (B,) for a batch (B, d)."""
     one = _fast_one(designs, engine, space, backend, False)
     if one is not None:
-        if one.batch.single:  # the largest of a few finite floats, exactly as ndarray.max
+        if one.single:  # the largest of a few finite floats, exactly as ndarray.max
             return max(one.solution.peaks[0].tolist())
         return one.solution.peaks.max(axis=-1)
     batch = _as_batch(designs, engine, space)
@@ -914,7 +928,7 @@ def peak_force(
     per_mount = _check_flag(per_mount, "per_mount")
     one = _fast_one(designs, engine, space, backend, True)
     if one is not None:
-        batch = one.batch
+        batch = one.batch()
         result = _evaluation(batch, one.engines, one.solution, False, True)
     else:
         batch = _as_batch(designs, engine, space)

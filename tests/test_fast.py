@@ -3,6 +3,7 @@ backend runs that same source in the interpreter. These tests hold the two to ea
 check the properties of the compiled path (bits per design, engine lists, threads)."""
 
 import dataclasses
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -156,3 +157,144 @@ def test_the_threaded_kernel_compiles_first_in_a_fresh_process(tmp_path):
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
     )
     assert result.returncode == 0 and "ok" in result.stdout, result.stderr[-2000:]
+
+
+# The one-design path (response._solve_one): one design, one engine, straight to the kernel. ---
+
+from mount_env import response  # noqa: E402
+from mount_env.response import mount_peaks, peak_force  # noqa: E402
+
+
+def _one_design_cases():
+    """(engine, space) pairs that reach every branch of the one-design set-up: the paper's
+    default space, a cycle engine with four mounts, stiffness variables, stiffness factors."""
+    cycle = ENGINES["i4-car"]
+    factors = dataclasses.replace(
+        PAPER_ENGINE, mount_stiffness_factors=((1.1, 0.9, 1.0), (1.0, 1.2, 0.8), (0.95, 1.0, 1.05))
+    )
+    return [
+        (PAPER_ENGINE, None),
+        (cycle, DesignSpace.paper(cycle.n_cylinders, 4)),
+        (
+            ENGINES["v6-60"],
+            DesignSpace.paper(ENGINES["v6-60"].n_cylinders).with_stiffness(1e5, 1e6),
+        ),
+        (factors, PAPER_SPACE),
+    ]
+
+
+@pytest.mark.parametrize("case", range(4))
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_one_design_path_gives_the_batched_paths_bits(case, seed):
+    engine, space = _one_design_cases()[case]
+    layout = space or DesignSpace.paper(engine.n_cylinders)
+    designs = layout.sample(seed, 5)
+    designs[4] = layout.to_physical(1.5 * layout.to_normalized(designs[4]))  # outside the box
+    batch = evaluate(designs, engine, space=space, backend="numba")
+    batch_d = peak_displacement(designs, engine, space=space, backend="numba")
+    for i in range(5):
+        design = designs[i].copy()
+        # The path is taken (else this test would compare the general path with itself).
+        assert response._fast_one(design, engine, space, None, True) is not None
+        assert peak_displacement(design, engine, space=space) == batch_d[i]
+        assert np.array_equal(mount_peaks(design, engine, space=space), batch.mount_peaks_m[i])
+        forces = peak_force(design, engine, space=space, per_mount=True)
+        assert np.array_equal(forces, batch.mount_force_peaks_n[i])
+        # The modes and statics come from NumPy's linear algebra, whose bits may depend on the
+        # batch; the one-design path must give those of the general path on the same design.
+        alone = evaluate(design, engine, space=space)
+        with mock.patch.object(response, "_solve_one", lambda *args: None):
+            general = evaluate(design, engine, space=space)
+        for field in dataclasses.fields(alone):
+            value = getattr(alone, field.name)
+            assert np.array_equal(value, getattr(general, field.name), equal_nan=True), field
+        one_row = evaluate(design[None], engine, space=space, with_frequencies=False)
+        assert np.array_equal(one_row.peak_m, batch.peak_m[i : i + 1])
+
+
+def _general_error(monkeypatch, function, *args, **kwargs) -> str:
+    """The message of the general path, with the one-design path switched off."""
+    with monkeypatch.context() as patch:
+        patch.setattr(response, "_solve_one", lambda *a, **k: None)
+        with pytest.raises(ValueError) as error:
+            function(*args, **kwargs)
+    return str(error.value)
+
+
+def _bad_inputs():
+    good = np.array(PAPER_SPACE.sample(0, 1)[0])
+    stiff_space = PAPER_SPACE.with_stiffness(1e5, 1e6)
+    stiff = stiff_space.sample(0, 1)[0]
+    negative = stiff.copy()
+    negative[-2] = -1.0
+    cases = []
+    for index, value in ((0, np.nan), (21, np.inf), (5, -np.inf)):
+        bad = good.copy()
+        bad[index] = value
+        cases.append((bad, PAPER_ENGINE, {}))
+    cases += [
+        (good[:-1], PAPER_ENGINE, {}),  # too short
+        (np.concatenate([good, good]), PAPER_ENGINE, {}),  # two designs' worth
+        (good.reshape(2, 11), PAPER_ENGINE, {}),
+        (good.astype(np.complex128), PAPER_ENGINE, {}),
+        (good > 0, PAPER_ENGINE, {}),
+        (good, PAPER_ENGINE, {"backend": "fortran"}),
+        (good, PAPER_ENGINE, {"space": DesignSpace.paper(6)}),  # six lead angles, four cylinders
+        (good, "PAPER_ENGINE", {}),
+        (negative, PAPER_ENGINE, {"space": stiff_space}),
+        (np.full(22, 1e200), PAPER_ENGINE, {}),  # K overflows
+    ]
+    return cases
+
+
+@pytest.mark.parametrize("function", [peak_displacement, evaluate, mount_peaks, peak_force])
+@pytest.mark.parametrize("case", range(13))
+def test_the_one_design_path_refuses_what_the_general_path_refuses(monkeypatch, function, case):
+    design, engine, kwargs = _bad_inputs()[case]
+    expected = _general_error(monkeypatch, function, design, engine, **kwargs)
+    with pytest.raises(ValueError) as error:
+        function(design, engine, **kwargs)
+    assert str(error.value) == expected
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.sampled_from([0.0, -0.0, 1.0, -1.0, 0.3, 1e-300, 1e154, 1e300, np.nan, np.inf]),
+        min_size=22,
+        max_size=22,
+    ),
+    st.booleans(),
+)
+def test_whenever_the_one_design_path_answers_the_general_checks_accept(values, as_row):
+    design = np.array(values)[None] if as_row else np.array(values)
+    answered = response._fast_one(design, PAPER_ENGINE, None, None, False) is not None
+    if answered:
+        response._as_batch(design, PAPER_ENGINE, None)  # must not raise
+        assert np.isfinite(design).all()
+
+
+def test_the_one_design_path_reads_the_backend_variable_on_every_call(monkeypatch):
+    design = PAPER_SPACE.sample(4, 1)[0]
+    assert response._fast_one(design, PAPER_ENGINE, None, None, False) is not None
+    monkeypatch.setenv("MOUNT_ENV_BACKEND", "numpy")
+    assert response._fast_one(design, PAPER_ENGINE, None, None, False) is None
+    assert response._backend_setting() == "numpy"
+    monkeypatch.setenv("MOUNT_ENV_BACKEND", "fortran")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        peak_displacement(design)
+    monkeypatch.delenv("MOUNT_ENV_BACKEND")
+    assert response._backend_setting() == "auto"
+
+
+def test_the_one_design_set_up_follows_the_space_object_not_its_address():
+    engine = dataclasses.replace(PAPER_ENGINE)
+    first = DesignSpace.paper(4, 3)
+    design = first.sample(1, 1)[0]
+    assert response._fast_one(design, engine, first, None, False) is not None
+    entry = response._one_design_setup(engine, first)
+    assert entry.space is first
+    other = DesignSpace.paper(4, 4)
+    assert response._one_design_setup(engine, other).space is other
+    assert response._fast_one(design, engine, other, None, False) is None  # 22 values, 4 mounts
