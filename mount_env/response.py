@@ -13,7 +13,6 @@ paper's engine).
 
 from __future__ import annotations
 
-import math
 import os
 import types
 from collections.abc import Sequence
@@ -665,7 +664,8 @@ def _evaluation(
     rigid = _rigid(frequencies)
     energy = _energy(shapes, engines.mass)
     deflection, q_s, equilibrium = _statics(solution.stiffness, rigid, batch.parts, engines)
-    angle, _ = _roll_angle(shapes, energy, _tra(engines.first))
+    axis = cached(engines.first, "torque_roll_axis", _frozen_tra)  # the same bits, once
+    angle, _ = _roll_angle(shapes, energy, axis)
     return Evaluation(
         peaks,
         peaks.max(axis=-1),
@@ -1073,6 +1073,13 @@ def static_deflection(
 def _tra(engine: EngineSpec) -> np.ndarray:
     axis = np.linalg.solve(np.asarray(engine.inertia_kg_m2), [0.0, 0.0, 1.0])
     return axis / np.linalg.norm(axis)
+
+
+def _frozen_tra(engine: EngineSpec) -> np.ndarray:
+    """:func:`_tra` read-only, to be kept on the engine (16 µs of every evaluation otherwise)."""
+    axis = _tra(engine)
+    axis.setflags(write=False)
+    return axis
 
 
 class TorqueRollAxis(NamedTuple):
