@@ -1,11 +1,13 @@
 """Vector-environment speed of every registered id, side by side in one run; prints JSON.
 
-    .venv/bin/python benchmarks/bench_envs.py [--quick] [--num-envs 1024]
+    .venv/bin/python benchmarks/bench_envs.py [--quick] [--num-envs 1024] [--update] [--output PATH]
 
 The environments are stepped in turn within each repeat, so that the ratios compare them under
 the same machine load; every figure is a median over the repeats. ``per_engine_draw`` is
 EngineMountRandomized-v0 drawing its engines one by one (``EngineRanges.sample`` and ``apply``
 per sub-environment, each engine fully validated), as it did before the vectorised draw.
+The run records its machine, versions, date and load; it goes to out/benchmarks/last_envs_run.json
+(git-ignored) and, with --update, replaces the committed benchmarks/last_envs_run.json.
 """
 
 from __future__ import annotations
@@ -13,11 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import time
-from importlib.metadata import version
 from typing import Any
 
 import gymnasium as gym
@@ -26,6 +26,9 @@ import numpy as np
 import mount_env  # noqa: F401  (registers the environments)
 from mount_env.envs import ENV_IDS, EngineMountRandomizedVectorEnv, EngineRanges
 from mount_env.envs._core import engine_context
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _record
+import _record
 
 BASELINE = "mount_env/EngineMount-v0"
 RANDOMIZED = "mount_env/EngineMountRandomized-v0"
@@ -108,24 +111,23 @@ def bench(num_envs: int, steps: int, repeats: int) -> dict[str, float]:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     parser.add_argument("--num-envs", type=int, default=1024, help="sub-environments (1024)")
-    args = parser.parse_args()
+    _record.add_arguments(parser)
+    args = parser.parse_args(argv)
     if args.num_envs < 1:
         parser.error(f"--num-envs must be an integer >= 1, got {args.num_envs}")
     result: dict[str, object] = {
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-        },
-        "versions": {name: version(name) for name in ("mount-env", "numpy", "numba", "gymnasium")},
+        "provenance": _record.start(),
+        "quick": args.quick,
         "num_envs": args.num_envs,
     }
     result.update(bench(args.num_envs, 2 if args.quick else 10, 3 if args.quick else 15))
     print(json.dumps(result, indent=2))
+    for path in _record.write(result, "last_envs_run", args):
+        print(f"(written to {path})", file=sys.stderr)
 
 
 if __name__ == "__main__":

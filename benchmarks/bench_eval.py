@@ -1,9 +1,11 @@
 """Evaluation speed, measured side by side in one run; prints one JSON object.
 
-    .venv/bin/python benchmarks/bench_eval.py [--quick]
+    .venv/bin/python benchmarks/bench_eval.py [--quick] [--update] [--output PATH]
 
 Every figure is the median of several repeats. The machine is shared and noisy, so compare the
-ratios measured here together rather than absolute rates across runs.
+ratios measured here together rather than absolute rates across runs. The run records its
+machine, versions, date and load, goes to out/benchmarks/last_run.json (git-ignored) and, with
+--update, replaces the committed benchmarks/last_run.json.
 """
 
 from __future__ import annotations
@@ -11,15 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import time
-from importlib.metadata import version
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _previous_kernel
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _previous_kernel, _record
+
+import _record
 
 
 def _median_seconds(function, repeats: int) -> float:
@@ -79,20 +81,24 @@ def bench_batch(batch_size: int, repeats: int) -> dict[str, float]:
         "cycle_i4_car": lambda: peak_displacement(cycle_designs, cycle_engine, space=cycle_space),
     }
 
+    cpu: dict[str, list[float]] = {name: [] for name in candidates}
+
     def rounds() -> dict[str, float]:
         for function in candidates.values():
             function()  # warm-up: compilation, caches
         times: dict[str, list[float]] = {name: [] for name in candidates}
         for _ in range(repeats):
             for name, function in candidates.items():
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.thread_time()
                 function()
+                cpu[name].append(time.thread_time() - start_cpu)
                 times[name].append(time.perf_counter() - start)
         return {name: statistics.median(ts) for name, ts in times.items()}
 
     one = _one_thread(rounds)
     out: dict[str, float] = {
         "paper_1_thread_us_per_design": one["paper"] / batch_size * 1e6,
+        "paper_1_thread_cpu_us_per_design": statistics.median(cpu["paper"]) / batch_size * 1e6,
         "paper_previous_kernel_1_thread_us_per_design": one["paper_previous"] / batch_size * 1e6,
         "paper_over_previous_time_ratio": one["paper"] / one["paper_previous"],
         "cycle_i4_car_1_thread_us_per_design": one["cycle_i4_car"] / batch_size * 1e6,
@@ -119,12 +125,80 @@ def bench_full_evaluation(batch_size: int, repeats: int) -> dict[str, float]:
     return {"evaluate_everything_1_thread_us_per_design": seconds / batch_size * 1e6}
 
 
+def _general_peak(design: np.ndarray) -> float:
+    """``peak_displacement(design)`` as it ran before the one-design path: the general batch
+    checks and set-up for a batch of one (kept here as the baseline, like _previous_kernel.py)."""
+    from mount_env import PAPER_ENGINE, response
+
+    batch = response._as_batch(design, PAPER_ENGINE, None)
+    backend = response._resolve_backend(None)
+    peak = response._evaluate_batch(batch, PAPER_ENGINE, False, False, backend).peak_m
+    return float(peak[0])
+
+
+def _general_evaluate(design: np.ndarray):
+    """``evaluate(design)`` through the general path (the baseline of the one-design path)."""
+    from mount_env import PAPER_ENGINE, response
+
+    batch = response._as_batch(design, PAPER_ENGINE, None)
+    backend = response._resolve_backend(None)
+    return response._evaluate_batch(batch, PAPER_ENGINE, True, True, backend)
+
+
 def bench_single(calls: int, repeats: int) -> dict[str, float]:
-    from mount_env import PAPER_DESIGNS, peak_displacement
+    """One design per call, the way an optimiser or an environment asks, against the general
+    path it took before, and a single ``EngineMount-v0`` reset+step; timed in interleaved rounds.
+
+    Each figure is given as wall time and as CPU time of this thread (``time.thread_time``): on
+    a shared machine the wall time includes the time the process waited for a core, the CPU time
+    does not, so the CPU figures (and the ratios) move less with the load.
+    """
+    import gymnasium as gym
+
+    from mount_env import PAPER_DESIGNS, evaluate, peak_displacement
 
     design = np.array(PAPER_DESIGNS["paper-run-1"])
-    seconds = _per_call_seconds(lambda: peak_displacement(design), calls, repeats)
-    return {"single_design_numba_us_per_call": seconds * 1e6}
+    assert peak_displacement(design) == _general_peak(design)  # the same bits, by either path
+    env = gym.make("mount_env/EngineMount-v0")
+    env.reset(seed=0)
+    action = env.action_space.sample()
+
+    def reset_step() -> None:
+        env.reset()
+        env.step(action)
+
+    candidates = {
+        "one_design": lambda: peak_displacement(design),
+        "one_design_general_path": lambda: _general_peak(design),
+        "evaluate_one": lambda: evaluate(design),
+        "evaluate_one_general_path": lambda: _general_evaluate(design),
+        "env_reset_step": reset_step,
+    }
+    weights = {"evaluate_one": 0.25, "evaluate_one_general_path": 0.25, "env_reset_step": 0.2}
+    wall: dict[str, list[float]] = {name: [] for name in candidates}
+    cpu: dict[str, list[float]] = {name: [] for name in candidates}
+    for function in candidates.values():
+        for _ in range(20):
+            function()  # warm-up: compilation, caches
+    for _ in range(repeats):
+        for name, function in candidates.items():
+            n = max(1, int(calls * weights.get(name, 1.0)))
+            start, start_cpu = time.perf_counter(), time.thread_time()
+            for _ in range(n):
+                function()
+            cpu[name].append((time.thread_time() - start_cpu) / n)
+            wall[name].append((time.perf_counter() - start) / n)
+    env.close()
+    out: dict[str, float] = {}
+    for name in candidates:
+        out[f"{name}_us_per_call"] = statistics.median(wall[name]) * 1e6
+        out[f"{name}_cpu_us_per_call"] = statistics.median(cpu[name]) * 1e6
+    out["single_design_numba_us_per_call"] = out["one_design_us_per_call"]  # the old key
+    for name in ("one_design", "evaluate_one"):
+        out[f"{name}_over_general_path_time_ratio"] = (
+            out[f"{name}_cpu_us_per_call"] / out[f"{name}_general_path_cpu_us_per_call"]
+        )
+    return out
 
 
 def bench_harmonic_vs_rk45(repeats: int, batched_designs_per_s: float) -> dict[str, float]:
@@ -184,28 +258,24 @@ def bench_vector_env(num_envs: int, steps: int, repeats: int) -> dict[str, float
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
-    args = parser.parse_args()
+    _record.add_arguments(parser)
+    args = parser.parse_args(argv)
     repeats = 3 if args.quick else 15
-    result: dict[str, object] = {
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-        },
-        "versions": {
-            name: version(name)
-            for name in ("mount-env", "numpy", "scipy", "numba", "gymnasium", "stable-baselines3")
-        },
-    }
+    result: dict[str, object] = {"provenance": _record.start(), "quick": args.quick}
     result.update(bench_batch(4096, repeats))
     result.update(bench_full_evaluation(4096, max(3, repeats // 3)))
     result.update(bench_single(200 if args.quick else 2000, repeats))
+    result["one_design_over_batched_time_ratio"] = (
+        result["one_design_cpu_us_per_call"] / result["paper_1_thread_cpu_us_per_design"]
+    )
     result.update(bench_harmonic_vs_rk45(repeats, result["batch_4096_numba_designs_per_s"]))
     result.update(bench_vector_env(1024, 200 if args.quick else 2000, repeats))
     print(json.dumps(result, indent=2))
+    for path in _record.write(result, "last_run", args):
+        print(f"(written to {path})", file=sys.stderr)
 
 
 if __name__ == "__main__":

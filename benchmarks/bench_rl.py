@@ -1,7 +1,7 @@
 """PPO training speed through mount_env.sb3 (one batched call per step) against DummyVecEnv.
 
     .venv/bin/python benchmarks/bench_rl.py [--quick] [--env-id ID] [--n-envs 1 16 64 256]
-                                            [--numba-threads 1] [--output PATH]
+                                            [--numba-threads 1] [--update] [--output PATH]
 
 For every number of sub-environments, PPO learns on ``mount_env.sb3.make_vec_env`` and on SB3's
 ``DummyVecEnv`` over the same single environments (``gym.make``), in turn within each repeat so
@@ -17,23 +17,21 @@ by phase, in µs per environment step:
 - ``sb3_rest``: everything else in ``learn`` (tensors, rollout buffer, callbacks, clipping).
 
 Torch and numba run on one thread each (``--numba-threads`` to change): one core per training
-run, and on a shared machine numba's idle threads only compete for it. Writes the JSON to
-``--output`` and prints a markdown table.
+run, and on a shared machine numba's idle threads only compete for it. Prints a markdown table
+and writes the JSON, with the machine, versions, date and load, to ``--output`` or
+out/benchmarks/last_rl_run.json (git-ignored); ``--update`` also replaces the committed
+benchmarks/last_rl_run.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
-import platform
 import statistics
 import sys
 import time
 from collections.abc import Callable
-from importlib.metadata import version
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -46,9 +44,11 @@ import mount_env  # noqa: F401  (registers the environments)
 from mount_env.envs import ENV_IDS
 from mount_env.sb3 import make_vec_env
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _record
+import _record
+
 PHASES = ("physics", "vec_env", "policy_forward", "train", "sb3_rest")
 IMPLEMENTATIONS = ("adapter", "dummy")
-DEFAULT_OUTPUT = Path(__file__).with_name("last_rl_run.json")
 
 
 class Clock:
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--n-steps", type=int, default=32, help="PPO steps per env and rollout")
     parser.add_argument("--numba-threads", type=int, default=1, help="numba threads (1)")
-    parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT, help="the JSON file")
+    _record.add_arguments(parser)
     args = parser.parse_args(argv)
     if args.env_id not in ENV_IDS:
         parser.error(f"--env-id must be one of {list(ENV_IDS)}, got {args.env_id!r}")
@@ -213,17 +213,8 @@ def main(argv: list[str] | None = None) -> None:
     numba.set_num_threads(args.numba_threads)
     rollouts, repeats = (1, 1) if args.quick else (3, 3)
     result: dict[str, Any] = {
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-            "torch_threads": torch.get_num_threads(),
-            "numba_threads": numba.get_num_threads(),
-        },
-        "versions": {
-            name: version(name)
-            for name in ("mount-env", "numpy", "numba", "gymnasium", "stable_baselines3", "torch")
-        },
+        "provenance": _record.start(),
+        "threads": {"torch": torch.get_num_threads(), "numba": numba.get_num_threads()},
         "quick": args.quick,
         "env_id": args.env_id,
         "ppo": {"n_steps": args.n_steps, "batch_size": "min(256, rollout)", "n_epochs": 5},
@@ -231,9 +222,9 @@ def main(argv: list[str] | None = None) -> None:
         "repeats": repeats,
     }
     result.update(bench(args.env_id, args.n_envs, args.n_steps, rollouts, repeats))
-    args.output.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(markdown(result["rows"]))
-    print(f"\n(written to {args.output})")
+    for path in _record.write(result, "last_rl_run", args):
+        print(f"\n(written to {path})")
 
 
 if __name__ == "__main__":
