@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     }
     result.update(bench(args.num_envs, 2 if args.quick else 10, 3 if args.quick else 15))
     print(json.dumps(result, indent=2))
+    print(f"(measured on {_record.machine_line(result['provenance'])})", file=sys.stderr)
     for path in _record.write(result, "last_envs_run", args):
         print(f"(written to {path})", file=sys.stderr)
 

@@ -274,6 +274,7 @@ def main(argv: list[str] | None = None) -> None:
     result.update(bench_harmonic_vs_rk45(repeats, result["batch_4096_numba_designs_per_s"]))
     result.update(bench_vector_env(1024, 200 if args.quick else 2000, repeats))
     print(json.dumps(result, indent=2))
+    print(f"(measured on {_record.machine_line(result['provenance'])})", file=sys.stderr)
     for path in _record.write(result, "last_run", args):
         print(f"(written to {path})", file=sys.stderr)
 

@@ -222,6 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         "repeats": repeats,
     }
     result.update(bench(args.env_id, args.n_envs, args.n_steps, rollouts, repeats))
+    print(f"Measured on {_record.machine_line(result['provenance'])}:\n")
     print(markdown(result["rows"]))
     for path in _record.write(result, "last_rl_run", args):
         print(f"\n(written to {path})")
