@@ -46,7 +46,7 @@ def _load() -> list[float] | None:
 def start() -> dict[str, Any]:
     """The provenance of a run about to start: command, commit, versions, platform, date, load."""
     record = collect()
-    record["date_utc"] = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M")
+    record["date_utc"] = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M")
     record["load_average_at_start"] = _load()
     return record
 
