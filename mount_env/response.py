@@ -746,6 +746,7 @@ def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesi
         parts, _, scales, balance_scale = engines.forces
         with np.errstate(over="ignore", invalid="ignore"):
             engine_forces = np.einsum("...j,jkc->...kc", scales, parts)
+        engine_forces.setflags(write=False)  # kept on the engine and shared by every call
         plain = bool(np.min(engines.beta * engines.omega) >= _RESONANCE_DAMPING)
         scale = np.asarray(balance_scale)[..., None, None]
         _, (real, imag), _, _ = engines.forces
