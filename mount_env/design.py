@@ -336,11 +336,18 @@ class DesignSpace:
 
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds in the coordinates the map is affine in (log k for stiffness variables)."""
+        return self._affine_box
+
+    @cached_property
+    def _affine_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_box`, built once (read-only): rebuilding two arrays from the bound tuples cost
+        a one-design environment step about 30 µs."""
         lo, hi = self.lower_array, self.upper_array
         if self.stiffness_variables:
-            lo, hi = lo.copy(), hi.copy()
             lo[self.log_scale] = np.log(lo[self.log_scale])
             hi[self.log_scale] = np.log(hi[self.log_scale])
+        lo.setflags(write=False)
+        hi.setflags(write=False)
         return lo, hi
 
     def contains(self, v: np.ndarray) -> np.ndarray | bool:

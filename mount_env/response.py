@@ -882,6 +882,45 @@ def _solve_one(
     return _OneSolution(row, design.ndim == 1, space, engines, solution)
 
 
+class OneDesignModes(NamedTuple):
+    """What a one-design environment step reports of one design on one engine."""
+
+    mount_peaks_m: np.ndarray
+    """D_i, (n_mounts,)."""
+    natural_frequencies_hz: np.ndarray
+    """(6,), ascending."""
+    rigid_body_modes: np.ndarray
+    """(6,) bool."""
+
+
+def one_design_modes(
+    design: np.ndarray, engine: EngineSpec, space: DesignSpace
+) -> OneDesignModes | None:
+    """D_i, the natural frequencies and the rigid-body flags of one design, or None when the
+    general :func:`evaluate` must run (it then gives the answer or the error).
+
+    The environments' step reports these and nothing else of an unconstrained problem, so the
+    modal energy, the statics and the roll angle that ``evaluate(..., with_frequencies=True)``
+    adds are not computed, nor the mode shapes. What is computed takes the operations of
+    :func:`_modes` and :func:`_rigid` on the one 6×6 problem instead of a stack of one, which
+    LAPACK and BLAS solve by the same calls (tests/test_envs_fast.py compares the bits).
+    """
+    one = _fast_one(design, engine, space, None, False)
+    if one is None:
+        return None
+    chol_inv = one.engines.mass_chol_inv[0]
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite: the general path says so
+        reduced = chol_inv @ one.solution.stiffness[0] @ chol_inv.T
+        reduced = 0.5 * (reduced + reduced.T)
+    if not np.isfinite(reduced).all():
+        return None
+    eigenvalues, _ = np.linalg.eigh(reduced)  # with vectors, as _modes: the same LAPACK driver
+    frequencies = np.sqrt(np.maximum(eigenvalues, 0.0)) / (2.0 * np.pi)  # = np.clip(·, 0, None)
+    squared = frequencies**2
+    rigid = squared <= _RIGID_SHARE * max(squared.tolist())
+    return OneDesignModes(one.solution.peaks[0], frequencies, rigid)
+
+
 def mount_peaks(
     designs: np.ndarray,
     engine: EngineArg = PAPER_ENGINE,

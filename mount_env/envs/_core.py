@@ -31,6 +31,7 @@ from ..design import PAPER_SPACE, DesignSpace
 from ..engine import PAPER_ENGINE, EngineSpec
 from ..problems import Problem, ProblemEvaluation
 from ..problems import get as get_problem
+from ..response import one_design_modes
 
 __all__ = [
     "CONTEXT_FIELDS",
@@ -542,6 +543,9 @@ class MountEnvBase(RewardMixin, gym.Env[np.ndarray, np.ndarray]):
         self, action: np.ndarray, extra: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """The one-design episode's only step: evaluate the clipped action, end the episode."""
+        fast = _fast_design_step(self, action, extra)
+        if fast is not None:
+            return fast
         normalized = check_actions(action, self.action_space.shape)
         designs = self._to_designs(normalized[None])
         batch, rewards = self._evaluate(designs)
@@ -769,3 +773,101 @@ class MountVectorEnvBase(RewardMixin, VectorEnv[np.ndarray, np.ndarray, np.ndarr
     def _design_for_render(self, i: int) -> tuple[np.ndarray | None, DesignSpace]:
         """Sub-environment i's last design (None before its first step) and its design space."""
         return (self._designs[i] if self._has_design[i] else None), self.design_space
+
+
+# One design, one engine: the single environment's step without the batch machinery -------------
+#
+# A single EngineMount-v0 step on an unconstrained one-scenario problem reports D_i, D, the modes
+# and the rigid-body flags; the general step computes everything ``evaluate`` can (statics, roll
+# angle, modal energy) for a batch of one and then takes its row apart again. This path computes
+# only what the info holds, by the same operations on the same arrays (so the same bits:
+# tests/test_envs_fast.py compares it with the general step), and leaves every other case, every
+# action it does not accept outright and every design the one-design kernel path declines, to the
+# general step.
+
+
+def check_one_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """:func:`check_actions` for one action of a fixed ``shape``: a real, finite ndarray of that
+    shape is cast and clipped here; anything else goes to ``check_actions`` (same refusals)."""
+    if type(action) is np.ndarray and action.shape == shape and action.dtype.kind in "iuf":
+        array = action.astype(np.float64)
+        if np.isfinite(array).all():
+            return np.clip(array, -1.0, 1.0)
+    return check_actions(action, shape)
+
+
+def _plain_problem(problem: Problem) -> bool:
+    """Whether a problem's step verdict is its D alone: no constraints, one scenario, D."""
+    objective = problem.objective_info
+    return (
+        type(problem) is Problem
+        and not problem.constraints
+        and len(problem.scenarios) == 1
+        and type(problem.space) is DesignSpace
+        and objective.field == "peak_m"
+        and not objective.needs_forces
+    )
+
+
+_FAST_METHODS = ("_to_designs", "_evaluate", "_problem_evaluation", "reward_terms", "_rewards")
+"""The hooks whose base versions the fast step reproduces; a subclass overriding one of them
+takes the general step."""
+
+
+def _fast_class(cls: type) -> bool:
+    ok = cls.__dict__.get("_fast_step_class")
+    if ok is None:  # decided once per class, stored on it
+        ok = cls.reward_term_names == REWARD_TERMS and all(
+            getattr(cls, name) is getattr(MountEnvBase, name) for name in _FAST_METHODS
+        )
+        cls._fast_step_class = ok  # type: ignore[attr-defined]
+    return bool(ok)
+
+
+def _fast_design_step(
+    env: MountEnvBase, action: Any, extra: dict[str, Any] | None
+) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]] | None:
+    """:meth:`MountEnvBase._design_step` for a plain problem, or None (take the general step)."""
+    problem = env.problem
+    if env._scenarios is not None or not _fast_class(type(env)):
+        return None
+    decided = env.__dict__.get("_fast_problem")
+    if decided is None or decided[0] is not problem:
+        decided = env.__dict__["_fast_problem"] = (problem, _plain_problem(problem))
+    if not decided[1] or any(key not in _DEFAULT_WEIGHTS for key in env.reward_weights):
+        return None
+    normalized = check_one_action(action, env.action_space.shape)
+    space = problem.space
+    if space.stiffness_variables:
+        design = space.to_physical(normalized[None])
+    else:  # to_physical's arithmetic for a clipped action (every entry inside the box)
+        lo, hi = space._box()
+        design = np.clip(((1.0 - normalized) * lo + (1.0 + normalized) * hi) / 2.0, lo, hi)[None]
+    modes = one_design_modes(design, problem.scenarios[0], space)
+    if modes is None:
+        return None
+    peaks = modes.mount_peaks_m
+    peak = max(peaks.tolist())  # D: the largest of a few finite floats, exactly as ndarray.max
+    value = peak * problem.objective_info.scale
+    terms = {"value": -value, "penalty": -(value - value)}
+    reward = 0.0
+    for key, weight in env.reward_weights.items():  # weighted_reward, term by term
+        reward = reward + weight * terms[key]
+    info: dict[str, Any] = {
+        "design": design[0].copy(),
+        "mount_peaks_um": peaks * 1e6,
+        "D_um": peak * 1e6,
+        "natural_frequencies_hz": modes.natural_frequencies_hz,
+        "rigid_body_modes": modes.rigid_body_modes,
+        "value": value,
+        "penalized": value,
+        "feasible": True,
+        "constraints": {},
+        "reward_terms": terms,
+    }
+    if extra:
+        info |= extra
+    env._design = design[0].copy()
+    if env.render_mode == "human":
+        env.render()
+    return env._context.copy(), reward, True, False, info
