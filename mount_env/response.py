@@ -13,12 +13,13 @@ paper's engine).
 
 from __future__ import annotations
 
+import math
 import os
 import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -893,6 +894,29 @@ class OneDesignModes(NamedTuple):
     """(6,) bool."""
 
 
+@cache
+def _eigh_gufunc() -> Any:
+    """The gufunc behind ``np.linalg.eigh(a)`` (UPLO "L"), or None where NumPy has no such
+    private module: its wrapper's type checks cost a 6×6 problem 10 µs of 20."""
+    try:
+        from numpy.linalg import _umath_linalg
+    except ImportError:  # pragma: no cover - another NumPy layout
+        return None
+    return getattr(_umath_linalg, "eigh_lo", None)
+
+
+def _eigenvalues(matrix: np.ndarray) -> np.ndarray:
+    """The eigenvalues ``np.linalg.eigh`` gives for a real symmetric float64 matrix, by its own
+    LAPACK call (with vectors, the driver ``_modes`` uses); NaN where it does not converge."""
+    gufunc = _eigh_gufunc()
+    if gufunc is None:  # pragma: no cover - another NumPy layout
+        try:
+            return np.linalg.eigh(matrix)[0]
+        except np.linalg.LinAlgError:
+            return np.full(matrix.shape[-1], np.nan)
+    return gufunc(matrix, signature="d->dd")[0]
+
+
 def one_design_modes(
     design: np.ndarray, engine: EngineSpec, space: DesignSpace
 ) -> OneDesignModes | None:
@@ -909,16 +933,29 @@ def one_design_modes(
     if one is None:
         return None
     chol_inv = one.engines.mass_chol_inv[0]
-    with np.errstate(over="ignore", invalid="ignore"):  # non-finite: the general path says so
+    with np.errstate(all="ignore"):  # anything non-finite: the general path says what
         reduced = chol_inv @ one.solution.stiffness[0] @ chol_inv.T
         reduced = 0.5 * (reduced + reduced.T)
-    if not np.isfinite(reduced).all():
+        if not math.isfinite(np.add.reduce(reduced, axis=None)):  # conservative: a sum
+            return None
+        eigenvalues = _eigenvalues(reduced)
+    values = eigenvalues.tolist()
+    if not math.isfinite(sum(values)):  # LAPACK did not converge
         return None
-    eigenvalues, _ = np.linalg.eigh(reduced)  # with vectors, as _modes: the same LAPACK driver
-    frequencies = np.sqrt(np.maximum(eigenvalues, 0.0)) / (2.0 * np.pi)  # = np.clip(·, 0, None)
-    squared = frequencies**2
-    rigid = squared <= _RIGID_SHARE * max(squared.tolist())
+    if min(values) > 0.0:  # _modes and _rigid in Python floats: the same IEEE operations
+        hz = [math.sqrt(value) / _TWO_PI for value in values]
+        squared = [f * f for f in hz]
+        bound = _RIGID_SHARE * max(squared)
+        frequencies = np.array(hz)
+        rigid = np.array([f <= bound for f in squared])
+    else:  # a zero or negative eigenvalue: NumPy's own maximum decides the sign of zero
+        frequencies = np.sqrt(np.maximum(eigenvalues, 0.0)) / _TWO_PI  # np.clip(·, 0, None)
+        squared = frequencies**2
+        rigid = squared <= _RIGID_SHARE * max(squared.tolist())
     return OneDesignModes(one.solution.peaks[0], frequencies, rigid)
+
+
+_TWO_PI = 2.0 * np.pi
 
 
 def mount_peaks(

@@ -791,8 +791,9 @@ def check_one_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     shape is cast and clipped here; anything else goes to ``check_actions`` (same refusals)."""
     if type(action) is np.ndarray and action.shape == shape and action.dtype.kind in "iuf":
         array = action.astype(np.float64)
-        if np.isfinite(array).all():
-            return np.clip(array, -1.0, 1.0)
+        if np.logical_and.reduce(np.isfinite(array)):
+            np.maximum(array, -1.0, out=array)  # np.clip(array, -1, 1) for finite values
+            return np.minimum(array, 1.0, out=array)
     return check_actions(action, shape)
 
 
@@ -842,7 +843,8 @@ def _fast_design_step(
         design = space.to_physical(normalized[None])
     else:  # to_physical's arithmetic for a clipped action (every entry inside the box)
         lo, hi = space._box()
-        design = np.clip(((1.0 - normalized) * lo + (1.0 + normalized) * hi) / 2.0, lo, hi)[None]
+        design = ((1.0 - normalized) * lo + (1.0 + normalized) * hi) / 2.0
+        design = np.minimum(np.maximum(design, lo, out=design), hi, out=design)[None]
     modes = one_design_modes(design, problem.scenarios[0], space)
     if modes is None:
         return None
