@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-import mount_env  # noqa: F401  (registers the environments)
+import mount_env
 from mount_env import ENGINES, PAPER_ENGINE, PAPER_SPACE, DesignSpace, evaluate, response
 from mount_env.envs import EngineMountEnv, _core
 from mount_env.envs._core import check_actions, check_one_action
