@@ -147,7 +147,8 @@ def _general_evaluate(design: np.ndarray):
 
 def bench_single(calls: int, repeats: int) -> dict[str, float]:
     """One design per call, the way an optimiser or an environment asks, against the general
-    path it took before, and a single ``EngineMount-v0`` reset+step; timed in interleaved rounds.
+    path it took before, and a single ``EngineMount-v0`` reset+step against the same step through
+    the general path (``env.unwrapped._general_step``); timed in interleaved rounds.
 
     Each figure is given as wall time and as CPU time of this thread (``time.thread_time``): on
     a shared machine the wall time includes the time the process waited for a core, the CPU time
@@ -162,10 +163,24 @@ def bench_single(calls: int, repeats: int) -> dict[str, float]:
     env = gym.make("mount_env/EngineMount-v0")
     env.reset(seed=0)
     action = env.action_space.sample()
+    # The baseline: the same environment through the general step (a batch of one through
+    # Problem.evaluate and evaluate, every figure), as every step ran before the fast step.
+    general_env = gym.make("mount_env/EngineMount-v0")
+    general_env.unwrapped._general_step = True
+    general_env.reset(seed=0)
+    fast_step, general_step = env.step(action), general_env.step(action)
+    assert fast_step[1] == general_step[1]  # the same reward (tests/test_envs_fast.py: all bits)
+    assert fast_step[4]["natural_frequencies_hz"].tobytes() == (
+        general_step[4]["natural_frequencies_hz"].tobytes()
+    )
 
     def reset_step() -> None:
         env.reset()
         env.step(action)
+
+    def general_reset_step() -> None:
+        general_env.reset()
+        general_env.step(action)
 
     candidates = {
         "one_design": lambda: peak_displacement(design),
@@ -173,8 +188,14 @@ def bench_single(calls: int, repeats: int) -> dict[str, float]:
         "evaluate_one": lambda: evaluate(design),
         "evaluate_one_general_path": lambda: _general_evaluate(design),
         "env_reset_step": reset_step,
+        "env_reset_step_general_path": general_reset_step,
     }
-    weights = {"evaluate_one": 0.25, "evaluate_one_general_path": 0.25, "env_reset_step": 0.2}
+    weights = {
+        "evaluate_one": 0.25,
+        "evaluate_one_general_path": 0.25,
+        "env_reset_step": 0.2,
+        "env_reset_step_general_path": 0.1,
+    }
     wall: dict[str, list[float]] = {name: [] for name in candidates}
     cpu: dict[str, list[float]] = {name: [] for name in candidates}
     for function in candidates.values():
@@ -189,12 +210,13 @@ def bench_single(calls: int, repeats: int) -> dict[str, float]:
             cpu[name].append((time.thread_time() - start_cpu) / n)
             wall[name].append((time.perf_counter() - start) / n)
     env.close()
+    general_env.close()
     out: dict[str, float] = {}
     for name in candidates:
         out[f"{name}_us_per_call"] = statistics.median(wall[name]) * 1e6
         out[f"{name}_cpu_us_per_call"] = statistics.median(cpu[name]) * 1e6
     out["single_design_numba_us_per_call"] = out["one_design_us_per_call"]  # the old key
-    for name in ("one_design", "evaluate_one"):
+    for name in ("one_design", "evaluate_one", "env_reset_step"):
         out[f"{name}_over_general_path_time_ratio"] = (
             out[f"{name}_cpu_us_per_call"] / out[f"{name}_general_path_cpu_us_per_call"]
         )

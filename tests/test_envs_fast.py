@@ -194,6 +194,10 @@ def test_the_general_step_runs_where_the_fast_step_would_not_reproduce_it(monkey
     plain = EngineMountEnv()
     plain.reset(seed=0)
     assert _core._fast_design_step(plain, action, {}) is not None
+    baseline = EngineMountEnv()
+    baseline._general_step = True  # what benchmarks/bench_eval.py times the fast step against
+    assert _core._fast_design_step(baseline, action, {}) is None
+    _same(baseline.step(action), plain.step(action), "step()")
     monkeypatch.setenv("MOUNT_ENV_BACKEND", "numpy")
     assert _core._fast_design_step(plain, action, {}) is None
     plain.problem = mount_env.problems.get("paper-admissible")  # decided anew for a new problem

@@ -828,9 +828,13 @@ def _fast_class(cls: type) -> bool:
 def _fast_design_step(
     env: MountEnvBase, action: Any, extra: dict[str, Any] | None
 ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]] | None:
-    """:meth:`MountEnvBase._design_step` for a plain problem, or None (take the general step)."""
+    """:meth:`MountEnvBase._design_step` for a plain problem, or None (take the general step).
+
+    An environment with an instance attribute ``_general_step`` (any value) always takes the
+    general step: the baseline that benchmarks/bench_eval.py times this path against.
+    """
     problem = env.problem
-    if env._scenarios is not None or not _fast_class(type(env)):
+    if env._scenarios is not None or not _fast_class(type(env)) or "_general_step" in env.__dict__:
         return None
     decided = env.__dict__.get("_fast_problem")
     if decided is None or decided[0] is not problem:
