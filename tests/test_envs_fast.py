@@ -194,6 +194,9 @@ def test_the_general_step_runs_where_the_fast_step_would_not_reproduce_it(monkey
     plain = EngineMountEnv()
     plain.reset(seed=0)
     assert _core._fast_design_step(plain, action, {}) is not None
+    other_space = EngineMountEnv()
+    other_space.design_space = DesignSpace.paper(4)  # equal, not the problem's own object
+    assert _core._fast_design_step(other_space, action, {}) is None
     baseline = EngineMountEnv()
     baseline._general_step = True  # what benchmarks/bench_eval.py times the fast step against
     assert _core._fast_design_step(baseline, action, {}) is None

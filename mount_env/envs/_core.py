@@ -5,7 +5,9 @@ name or a Problem; without it, the ``paper`` problem, or a one-scenario problem 
 ``design_space=``). The environments meet the physics only through one batched
 :func:`mount_env.response.evaluate` call per step (:func:`evaluate_problem`): a single environment
 evaluates a batch of one design, a vector environment a batch of N, each over all its scenarios,
-so the two run the same arithmetic and agree to the last bit.
+so the two run the same arithmetic and agree to the last bit. (A single environment on an
+unconstrained one-scenario problem takes a shorter road to the same bits, the fast step at the
+end of this module.)
 
 The reward is ``Σ_k reward_weights[k] · terms[k]`` over the named terms that
 :meth:`RewardMixin.reward_terms` computes from the problem's evaluation (by default
@@ -839,7 +841,11 @@ def _fast_design_step(
     decided = env.__dict__.get("_fast_problem")
     if decided is None or decided[0] is not problem:
         decided = env.__dict__["_fast_problem"] = (problem, _plain_problem(problem))
-    if not decided[1] or any(key not in _DEFAULT_WEIGHTS for key in env.reward_weights):
+    if (
+        not decided[1]
+        or env.design_space is not problem.space  # the general step maps with the env's space
+        or any(key not in _DEFAULT_WEIGHTS for key in env.reward_weights)
+    ):
         return None
     normalized = check_one_action(action, env.action_space.shape)
     space = problem.space
