@@ -19,11 +19,13 @@ the largest, rigid-body modes apart.
 
 from __future__ import annotations
 
+import math
 import os
+import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -327,13 +329,30 @@ def _numba_available() -> bool:
     return True
 
 
+_BACKEND_VARIABLE = "MOUNT_ENV_BACKEND"
+
+
+def _backend_setting() -> str:
+    """$MOUNT_ENV_BACKEND, "auto" when unset, read anew on every call.
+
+    ``os.environ.get`` raises and catches two KeyErrors when the variable is unset (the common
+    case), about 5 µs of a 50 µs one-design call; the mapping's own store answers without them.
+    """
+    environ = os.environ
+    try:
+        raw = environ._data.get(environ.encodekey(_BACKEND_VARIABLE))  # type: ignore[attr-defined]
+    except AttributeError:  # not CPython's os._Environ: the public way
+        return environ.get(_BACKEND_VARIABLE, "auto")
+    return "auto" if raw is None else environ.decodevalue(raw)  # type: ignore[attr-defined]
+
+
 def _resolve_backend(backend: str | None) -> str:
     """``None`` reads $MOUNT_ENV_BACKEND (default "auto"); "auto" takes numba when it imports.
 
     "numpy" runs the kernel's own source in the interpreter: the same algorithm, about a
     thousand times slower, for machines without numba and for the tests that compare the two.
     """
-    name = os.environ.get("MOUNT_ENV_BACKEND", "auto") if backend is None else backend
+    name = _backend_setting() if backend is None else backend
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
     if name == "auto":
@@ -685,6 +704,9 @@ def evaluate(
     """
     with_frequencies = _check_flag(with_frequencies, "with_frequencies")
     with_forces = _check_flag(with_forces, "with_forces")
+    one = _fast_one(designs, engine, space, backend, with_forces)
+    if one is not None:
+        return _evaluation(one.batch(), one.engines, one.solution, with_frequencies, with_forces)
     batch = _as_batch(designs, engine, space)
     return _evaluate_batch(batch, engine, with_frequencies, with_forces, _resolve_backend(backend))
 
@@ -716,6 +738,17 @@ def _evaluate_batch(
     if batch.designs.shape[0] == 0:  # the solver's reshapes need a design; keep the shapes
         return _empty(batch, with_frequencies, with_forces)
     solution = _solve(batch, engines, backend, want_forces=with_forces)
+    return _evaluation(batch, engines, solution, with_frequencies, with_forces)
+
+
+def _evaluation(
+    batch: _Batch,
+    engines: _Engines,
+    solution: _Solution,
+    with_frequencies: bool,
+    with_forces: bool,
+) -> Evaluation:
+    """The figures of merit from the kernel's solution (the general and one-design paths)."""
     peaks = solution.peaks
     forces = solution.force_peaks
     force_fields = (forces, forces.max(axis=-1)) if with_forces else (None, None)
@@ -725,7 +758,8 @@ def _evaluate_batch(
     rigid = _rigid(frequencies, batch.parts.positions_m)
     energy = _energy(shapes, engines.mass)
     deflection, q_s, equilibrium = _statics(solution.stiffness, rigid, batch.parts, engines)
-    angle, _ = _roll_angle(shapes, energy, _tra(engines.first))
+    axis = cached(engines.first, "torque_roll_axis", _frozen_tra)  # the same bits, once
+    angle, _ = _roll_angle(shapes, energy, axis)
     return Evaluation(
         peaks,
         peaks.max(axis=-1),
@@ -744,6 +778,279 @@ def _unbatch(value: np.ndarray, single: bool) -> np.ndarray:
     return value[0] if single else value
 
 
+# One design, one engine: the per-call path ----------------------------------------------------
+#
+# An optimiser or an environment asks for one design at a time, and the general path's Python
+# (checks written for batches, the layout message, three einsums, per-batch error scans) costs ten
+# times the kernel then. This path takes only inputs the general checks would accept, runs the
+# same arithmetic on the same arrays (so the same bits), and hands everything else, including every
+# input that the general path refuses and every result that needs its error messages, back to it.
+
+
+@cache
+def _compiled() -> types.ModuleType:
+    """:mod:`mount_env._fast`, imported once (an import statement per call costs a microsecond)."""
+    from . import _fast
+
+    return _fast
+
+
+class _OneDesign(NamedTuple):
+    """What the one-design path reads for one (engine, space) pair, built once."""
+
+    space: DesignSpace
+    engines: _Engines
+    engine_forces: np.ndarray
+    """Σ_s scales_s parts_s of :func:`excitation.combine`: the part of the force harmonics that
+    does not depend on the design, computed by the same einsum."""
+    balance_scale: np.ndarray
+    """ω² U_b as ``combine`` broadcasts it, (1, 1)."""
+    plain: bool
+    """False when the general path must run anyway: the resonance check applies to this
+    engine (β_d ω below :data:`_RESONANCE_DAMPING`)."""
+    k_local: np.ndarray | None
+    """The engine's local stiffness for this space's mounts (None: the design's own)."""
+    leads: slice
+    """Where the lead angles sit in a design of this space."""
+    quiet: bool
+    """Whether the harmonics of any lead angles stay far below overflow (|cos|, |sin| ≤ 1), so
+    that no floating-point warning can arise and ``np.errstate`` (2 µs) can be skipped."""
+
+
+_ONE_DESIGN_SPACES = 16
+"""Spaces remembered per engine by the one-design path (a new space beyond that starts over)."""
+
+
+def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesign | None:
+    """The cached set-up for (engine, space), or None when the general path must decide.
+
+    Keyed by the space's identity: the entry holds the space, so the id cannot be reused while
+    the entry exists, and hashing a frozen DesignSpace on every call would cost microseconds.
+    """
+    if space is None:
+        space = _default_space(engine.n_cylinders)
+    elif type(space) is not DesignSpace or space.n_cylinders != engine.n_cylinders:
+        return None
+    store = cached(engine, "one_design", lambda _: {})
+    entry = store.get(id(space))
+    if entry is None or entry.space is not space:
+        if len(store) >= _ONE_DESIGN_SPACES:
+            store.clear()
+        engines = _engines(engine, 1)
+        parts, _, scales, balance_scale = engines.forces
+        with np.errstate(over="ignore", invalid="ignore"):
+            engine_forces = np.einsum("...j,jkc->...kc", scales, parts)
+        engine_forces.setflags(write=False)  # kept on the engine and shared by every call
+        plain = bool(np.min(engines.beta * engines.omega) >= _RESONANCE_DAMPING)
+        scale = np.asarray(balance_scale)[..., None, None]
+        _, (real, imag), _, _ = engines.forces
+        with np.errstate(all="ignore"):
+            reach = real.shape[0] * max(np.abs(real).max(), np.abs(imag).max(), 0.0)
+            bound = reach * np.abs(scale).max() + np.abs(engine_forces).max()
+        quiet = bool(np.isfinite(bound) and bound < 1e300)
+        if space.stiffness_variables:
+            k_local = None
+        else:
+            try:
+                k_local = _local_stiffness(space._cut(np.zeros((1, space.dim))), engines)
+            except ValueError:  # factors for another number of mounts: the general path says so
+                k_local, plain = None, False
+        leads = slice(6 * space.n_mounts, 6 * space.n_mounts + space.n_cylinders)
+        entry = _OneDesign(space, engines, engine_forces, scale, plain, k_local, leads, quiet)
+        store[id(space)] = entry
+    return entry
+
+
+def _fast_one(
+    design: object,
+    engine: object,
+    space: DesignSpace | None,
+    backend: str | None,
+    want_forces: bool,
+) -> _OneSolution | None:
+    """:func:`_solve_one` when the compiled kernel is asked for (a backend the general path
+    would refuse goes to it, so that its checks run in their order and say what is wrong)."""
+    name = _backend_setting() if backend is None else backend
+    if name not in ("auto", "numba") or not _numba_available():
+        return None
+    return _solve_one(design, engine, space, "numba", want_forces)
+
+
+def _one_design_forces(
+    leads_deg: np.ndarray, real: np.ndarray, imag: np.ndarray, setup: _OneDesign
+) -> np.ndarray:
+    """:func:`excitation.combine` step by step, its design-free term taken from the set-up:
+    the same operations on the same arrays, so the same bits."""
+    lead_rad = np.deg2rad(leads_deg)
+    trig = np.concatenate([np.cos(lead_rad), np.sin(lead_rad)], axis=-1)
+    forces = np.empty((1, *real.shape[1:]), dtype=complex)
+    forces.real = np.einsum("...j,jkc->...kc", trig, real)
+    forces.imag = np.einsum("...j,jkc->...kc", trig, imag)
+    forces *= setup.balance_scale
+    forces += setup.engine_forces
+    return forces
+
+
+class _OneSolution(NamedTuple):
+    row: np.ndarray
+    """The design as a batch of one, (1, d)."""
+    single: bool
+    space: DesignSpace
+    engines: _Engines
+    solution: _Solution
+
+    def batch(self) -> _Batch:
+        """The design as the general path holds it (cut only when a caller needs its parts)."""
+        return _Batch(self.row, self.single, self.space, self.space._cut(self.row))
+
+
+def _solve_one(
+    design: object,
+    engine: object,
+    space: DesignSpace | None,
+    backend: str,
+    want_forces: bool,
+) -> _OneSolution | None:
+    """The kernel on one checked design, or None: then the general path gives the answer (or
+    the error) instead. A design (d,) or a batch of one (1, d), float64, finite, one engine."""
+    if not (
+        type(design) is np.ndarray
+        and design.dtype == np.float64
+        and type(engine) is EngineSpec
+        and backend == "numba"
+    ):
+        return None
+    setup = _one_design_setup(engine, space)
+    if setup is None or not setup.plain:
+        return None
+    space = setup.space
+    dim = space.dim
+    if design.shape == (dim,):
+        row = design[None, :]
+    elif design.shape == (1, dim):
+        row = design
+    else:
+        return None
+    flat = design if design.ndim == 1 else design[0]
+    if not np.isfinite(flat).all():
+        return None
+    if setup.k_local is None:  # stiffness variables: k_local is the design's own
+        parts = space._cut(row)  # the checks of DesignSpace.split were just made
+        if not parts.stiffness_n_m.min() > 0.0:
+            return None
+        k_local = _local_stiffness(parts, setup.engines)
+    else:
+        k_local = setup.k_local
+    engines = setup.engines
+    n_mounts = space.n_mounts
+    _, (real, imag), _, _ = engines.forces
+    leads = row[:, setup.leads]
+    if setup.quiet:
+        forces = _one_design_forces(leads, real, imag, setup)
+    else:
+        with np.errstate(all="ignore"):  # anything non-finite goes back to the general path
+            forces = _one_design_forces(leads, real, imag, setup)
+    out = np.empty(36 + 2 * n_mounts)
+    finite = _compiled().one_design(
+        np.ascontiguousarray(flat),
+        n_mounts,
+        k_local,
+        forces,
+        engines.multipliers,
+        engines.mass,
+        engines.omega_base,
+        engines.beta,
+        *engines.tables,
+        _NEWTON_STEPS,
+        bool(want_forces),
+        out,
+    )
+    if not finite:
+        return None
+    solution = _Solution(
+        out[:36].reshape(1, 6, 6),
+        out[36 : 36 + n_mounts].reshape(1, n_mounts),
+        out[36 + n_mounts :].reshape(1, n_mounts) if want_forces else None,
+        None,
+    )
+    return _OneSolution(row, design.ndim == 1, space, engines, solution)
+
+
+class OneDesignModes(NamedTuple):
+    """What a one-design environment step reports of one design on one engine."""
+
+    mount_peaks_m: np.ndarray
+    """D_i, (n_mounts,)."""
+    natural_frequencies_hz: np.ndarray
+    """(6,), ascending."""
+    rigid_body_modes: np.ndarray
+    """(6,) bool."""
+
+
+@cache
+def _eigh_gufunc() -> Any:
+    """The gufunc behind ``np.linalg.eigh(a)`` (UPLO "L"), or None where NumPy has no such
+    private module: its wrapper's type checks cost a 6×6 problem 10 µs of 20."""
+    try:
+        from numpy.linalg import _umath_linalg
+    except ImportError:  # pragma: no cover - another NumPy layout
+        return None
+    return getattr(_umath_linalg, "eigh_lo", None)
+
+
+def _eigenvalues(matrix: np.ndarray) -> np.ndarray:
+    """The eigenvalues ``np.linalg.eigh`` gives for a real symmetric float64 matrix, by its own
+    LAPACK call (with vectors, the driver ``_modes`` uses); NaN where it does not converge."""
+    gufunc = _eigh_gufunc()
+    if gufunc is None:  # pragma: no cover - another NumPy layout
+        try:
+            return np.linalg.eigh(matrix)[0]
+        except np.linalg.LinAlgError:
+            return np.full(matrix.shape[-1], np.nan)
+    return gufunc(matrix, signature="d->dd")[0]
+
+
+def one_design_modes(
+    design: np.ndarray, engine: EngineSpec, space: DesignSpace
+) -> OneDesignModes | None:
+    """D_i, the natural frequencies and the rigid-body flags of one design, or None when the
+    general :func:`evaluate` must run (it then gives the answer or the error).
+
+    The environments' step reports these and nothing else of an unconstrained problem, so the
+    modal energy, the statics and the roll angle that ``evaluate(..., with_frequencies=True)``
+    adds are not computed, nor the mode shapes. What is computed takes the operations of
+    :func:`_modes` and :func:`_rigid` on the one 6×6 problem instead of a stack of one, which
+    LAPACK and BLAS solve by the same calls (tests/test_envs_fast.py compares the bits).
+    """
+    one = _fast_one(design, engine, space, None, False)
+    if one is None:
+        return None
+    chol_inv = one.engines.mass_chol_inv[0]
+    with np.errstate(all="ignore"):  # anything non-finite: the general path says what
+        reduced = chol_inv @ one.solution.stiffness[0] @ chol_inv.T
+        reduced = 0.5 * (reduced + reduced.T)
+        if not math.isfinite(np.add.reduce(reduced, axis=None)):  # conservative: a sum
+            return None
+        eigenvalues = _eigenvalues(reduced)
+    values = eigenvalues.tolist()
+    if not math.isfinite(sum(values)):  # LAPACK did not converge
+        return None
+    if min(values) > 0.0:  # _modes and _rigid in Python floats: the same IEEE operations
+        hz = [math.sqrt(value) / _TWO_PI for value in values]
+        squared = [f * f for f in hz]
+        bound = _RIGID_SHARE * max(squared)
+        frequencies = np.array(hz)
+        rigid = np.array([f <= bound for f in squared])
+    else:  # a zero or negative eigenvalue: NumPy's own maximum decides the sign of zero
+        frequencies = np.sqrt(np.maximum(eigenvalues, 0.0)) / _TWO_PI  # np.clip(·, 0, None)
+        squared = frequencies**2
+        rigid = squared <= _RIGID_SHARE * max(squared.tolist())
+    return OneDesignModes(one.solution.peaks[0], frequencies, rigid)
+
+
+_TWO_PI = 2.0 * np.pi
+
+
 def mount_peaks(
     designs: np.ndarray,
     engine: EngineArg = PAPER_ENGINE,
@@ -752,6 +1059,9 @@ def mount_peaks(
     space: DesignSpace | None = None,
 ) -> np.ndarray:
     """Peak displacement D_i of each mount over one period, in metres: shape (..., n_mounts)."""
+    one = _fast_one(designs, engine, space, backend, False)
+    if one is not None:
+        return _unbatch(one.solution.peaks, one.single)
     batch = _as_batch(designs, engine, space)
     result = _evaluate_batch(batch, engine, False, False, _resolve_backend(backend))
     return _unbatch(result.mount_peaks_m, batch.single)
@@ -765,6 +1075,11 @@ def peak_displacement(
     space: DesignSpace | None = None,
 ) -> float | np.ndarray:
     """D = max_i D_i in metres: a float for one design (d,), an array (B,) for a batch (B, d)."""
+    one = _fast_one(designs, engine, space, backend, False)
+    if one is not None:
+        if one.single:  # the largest of a few finite floats, exactly as ndarray.max
+            return max(one.solution.peaks[0].tolist())
+        return one.solution.peaks.max(axis=-1)
     batch = _as_batch(designs, engine, space)
     peak = _evaluate_batch(batch, engine, False, False, _resolve_backend(backend)).peak_m
     return float(peak[0]) if batch.single else peak
@@ -781,8 +1096,13 @@ def peak_force(
     """P = max_i max_t ‖K_i d_i(t) + C_i ḋ_i(t)‖ in newtons (dynamic part only, docs/model.md §11):
     a float for one design, (B,) for a batch; ``per_mount`` gives P_i, (..., n_mounts)."""
     per_mount = _check_flag(per_mount, "per_mount")
-    batch = _as_batch(designs, engine, space)
-    result = _evaluate_batch(batch, engine, False, True, _resolve_backend(backend))
+    one = _fast_one(designs, engine, space, backend, True)
+    if one is not None:
+        batch = one.batch()
+        result = _evaluation(batch, one.engines, one.solution, False, True)
+    else:
+        batch = _as_batch(designs, engine, space)
+        result = _evaluate_batch(batch, engine, False, True, _resolve_backend(backend))
     if per_mount:
         return _unbatch(result.mount_force_peaks_n, batch.single)
     return float(result.peak_force_n[0]) if batch.single else result.peak_force_n
@@ -930,6 +1250,13 @@ def static_deflection(
 def _tra(engine: EngineSpec) -> np.ndarray:
     axis = np.linalg.solve(np.asarray(engine.inertia_kg_m2), [0.0, 0.0, 1.0])
     return axis / np.linalg.norm(axis)
+
+
+def _frozen_tra(engine: EngineSpec) -> np.ndarray:
+    """:func:`_tra` read-only, to be kept on the engine (16 µs of every evaluation otherwise)."""
+    axis = _tra(engine)
+    axis.setflags(write=False)
+    return axis
 
 
 class TorqueRollAxis(NamedTuple):
