@@ -3,10 +3,16 @@
 The reference values below are the output of the implementation before issue 11 (commit 171a2ee,
 ``evaluate(designs, backend="numba")``), computed once and pasted here: paper-run-1 and four
 designs drawn by ``PAPER_SPACE.sample(np.random.default_rng(11), 4)``. At the defaults of every
-new EngineSpec field the model is the old one, so they must hold to 1e-12 relative.
+new EngineSpec field the model is the old one, so they must hold to round-off. They were computed
+on another machine, so "round-off" is :data:`tolerances.RECORDED_RTOL` (1e-9 relative, a
+thousandfold above the ~1e-13 another CPU's rounding can make here), not bit-identity; on the
+development machine they agree to 1e-15. The designs themselves are exact: uniform draws from
+PCG64 mapped by +, * and / (no stiffness variable, so no exp), which IEEE arithmetic rounds the
+same on every machine.
 """
 
 import numpy as np
+from tolerances import RECORDED_RTOL
 
 from mount_env import PAPER_DESIGNS, PAPER_ENGINE, PAPER_SPACE, evaluate, peak_displacement
 
@@ -195,20 +201,22 @@ def test_the_reference_designs_are_the_ones_drawn_then():
     np.testing.assert_array_equal(REF_DESIGNS[1:], drawn)
 
 
-def test_peaks_and_frequencies_equal_the_pre_change_implementation_to_1e_12():
+def test_peaks_and_frequencies_equal_the_pre_change_implementation_to_round_off():
     result = evaluate(REF_DESIGNS, PAPER_ENGINE)
-    np.testing.assert_allclose(result.mount_peaks_m, REF_MOUNT_PEAKS_M, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(result.peak_m, REF_MOUNT_PEAKS_M.max(axis=1), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(result.mount_peaks_m, REF_MOUNT_PEAKS_M, rtol=RECORDED_RTOL, atol=0)
+    np.testing.assert_allclose(
+        result.peak_m, REF_MOUNT_PEAKS_M.max(axis=1), rtol=RECORDED_RTOL, atol=0
+    )
     # The smallest frequencies are differences of large eigenvalues: compare them on the scale
     # of the largest (eigenvalue rounding), the others relatively.
     scale = REF_FREQUENCIES_HZ.max(axis=1, keepdims=True)
     error = np.abs(result.natural_frequencies_hz - REF_FREQUENCIES_HZ)
-    assert np.all(error <= 1e-12 * (np.abs(REF_FREQUENCIES_HZ) + scale)), error / scale
+    assert np.all(error <= RECORDED_RTOL * (np.abs(REF_FREQUENCIES_HZ) + scale)), error / scale
     for backend in ("numba", "numpy"):
         np.testing.assert_allclose(
             peak_displacement(REF_DESIGNS, backend=backend),
             REF_MOUNT_PEAKS_M.max(axis=1),
-            rtol=1e-12,
+            rtol=RECORDED_RTOL,
             atol=0,
         )
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import RECORDED_RTOL
 
 import mount_env
 import optimizers
@@ -105,7 +106,8 @@ def test_best_known_re_evaluates_to_its_stored_value(problem):
     if problem.best_known is None:
         pytest.skip(f"{problem.name} has no best known yet")
     result = problem.evaluate(np.array(problem.best_known.design))
-    assert result.value[0] == pytest.approx(problem.best_known.value, rel=1e-12)
+    # recorded on another machine: equal to round-off, not to the bit (tests/tolerances.py)
+    assert result.value[0] == pytest.approx(problem.best_known.value, rel=RECORDED_RTOL)
     assert result.feasible[0]
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import RECORDED_RTOL
 
 import mount_env
 from mount_env import problems
@@ -178,7 +179,8 @@ def test_the_best_known_is_feasible_rigid_and_mostly_off_its_bounds(name):
         pytest.skip(f"{car.name} has no best known yet")
     x = np.array(car.best_known.design)
     result = car.evaluate(x)
-    assert result.value[0] == pytest.approx(car.best_known.value, rel=1e-12)
+    # recorded on another machine: equal to round-off, not to the bit (tests/tolerances.py)
+    assert result.value[0] == pytest.approx(car.best_known.value, rel=RECORDED_RTOL)
     assert result.feasible[0]
     for engine in car.scenarios[:: max(1, len(car.scenarios) // 5)]:
         assert not rigid_body_modes(x, engine, space=car.space).any()

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from tolerances import RECORDED_RTOL
 
 import optimizers
 from mount_env import problems
@@ -52,7 +53,9 @@ TINY_REFINEMENT: dict[str, Any] = {
 
 
 def _close(a: float, b: float) -> bool:
-    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+    """A committed value (computed on another machine) against its re-evaluation here: equal to
+    round-off (tests/tolerances.py); the absolute floor is for a value that is zero."""
+    return math.isclose(a, b, rel_tol=RECORDED_RTOL, abs_tol=1e-9)
 
 
 def _lines(path: Path) -> list[str]:
