@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: compare test lint setup clean
+.PHONY: compare test test-long lint setup clean
 
 setup: $(STAMP)
 
@@ -26,7 +26,11 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
+# The tests but those marked slow (a fast test of each capability stays); test-long: all of them.
 test: lint
+	$(PY) -m pytest -m "not slow"
+
+test-long: lint
 	$(PY) -m pytest
 
 clean:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import itertools
 import json
 import os
@@ -17,7 +19,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mount_env.benchmark import RunStore
+from mount_env.benchmark import RunStore, comparison
 from mount_env.benchmark.comparison import ComparisonSettings, run
 from mount_env.benchmark.jobs import compress_trace, expand_trace
 from mount_env.benchmark.stats import evaluations_to_reach, summarize
@@ -140,6 +142,8 @@ SCRIPTS = {
 }
 
 
+# slow: tests/test_suite_compare.py and tests/test_reproduce_paper.py kill both scripts in make test
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("name", list(SCRIPTS))
 def test_sigkill_at_random_moments_loses_nothing_and_duplicates_nothing(
@@ -181,6 +185,8 @@ def _without_wall_time(records):
     return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
 
 
+# slow (a Dask cluster, every optimiser): make test keeps the suite's serial = pool = Dask test
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_every_optimiser_is_bit_identical_serially_on_a_pool_and_on_dask(tmp_path):
     import optimizers
@@ -233,20 +239,32 @@ def test_every_optimiser_is_bit_identical_serially_on_a_pool_and_on_dask(tmp_pat
 
 
 def test_command_line_errors_exit_2(tmp_path):
-    for flags, message in [
+    errors = [
         (["--optimizers", "aca,nope"], "unknown optimiser 'nope'; known optimisers: "),
         (["--budget", "0"], "--budget must be an integer >= 1"),
         (["--env", "mount_env/Nope-v0"], "known: mount_env/EngineMount-v0"),
         (["--env", "mount_env/EngineMountRefine-v0"], "not a one-step design environment"),
-    ]:
-        result = subprocess.run(
-            [sys.executable, str(COMPARE), "--out", str(tmp_path), *flags],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-        )
-        assert result.returncode == 2, flags
-        assert message in result.stderr, (flags, result.stderr)
+    ]
+    # The script as a command once (each start imports everything, seconds on a loaded
+    # machine), then the same main() in this process for each error.
+    flags, message = errors[0]
+    result = subprocess.run(
+        [sys.executable, str(COMPARE), "--out", str(tmp_path), *flags],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert result.returncode == 2, flags
+    assert message in result.stderr, (flags, result.stderr)
+    for flags, message in errors:
+        err = io.StringIO()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            try:
+                code = comparison.main(["--out", str(tmp_path), *flags])
+            except SystemExit as exit_:  # argparse
+                code = exit_.code
+        assert code == 2, flags
+        assert message in err.getvalue(), (flags, err.getvalue())
     help_text = subprocess.run(
         [sys.executable, str(COMPARE), "--help"], capture_output=True, text=True, cwd=ROOT
     ).stdout

@@ -74,8 +74,15 @@ def test_the_mapping_reaches_the_optimum(bbob):
         assert objective(np.zeros((1, DIM)))[0] > 0.0
 
 
+# make test keeps the sphere for every method; the harder functions are slow (make test-long).
 @pytest.mark.parametrize("name", POPULATION_METHODS)
-@pytest.mark.parametrize("fid", list(FUNCTIONS), ids=[f"f{f}-{n}" for f, n in FUNCTIONS.items()])
+@pytest.mark.parametrize(
+    "fid",
+    [
+        pytest.param(f, id=f"f{f}-{n}", marks=[pytest.mark.slow] if f != 1 else [])
+        for f, n in FUNCTIONS.items()
+    ],
+)
 def test_population_methods_beat_random_search(bbob, random_medians, fid, name):
     median = _medians(bbob[fid], name)
     assert median < random_medians[fid], (

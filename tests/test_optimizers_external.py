@@ -512,6 +512,7 @@ def test_bipop_leaves_numpys_global_state_alone():
 # --- on functions nobody here wrote: COCO's BBOB sphere -------------------------------------
 
 
+@pytest.mark.slow  # ngopt's own runs and equivalence with nevergrad stay in make test
 def test_ngopt_beats_random_search_on_the_bbob_sphere(tmp_path, monkeypatch):
     needs("ngopt")
     cocoex = pytest.importorskip("cocoex")
