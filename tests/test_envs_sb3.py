@@ -13,6 +13,7 @@ import mount_env  # noqa: F401  (registers the environments)
 EVAL_SEED, EVAL_EPISODES = 123, 200
 
 
+@pytest.mark.slow  # PPO training; seeded SB3 runs stay in make test (tests/test_sb3_adapter.py)
 @pytest.mark.timeout(120)
 def test_ppo_beats_a_uniformly_random_policy():
     torch.manual_seed(0)

@@ -137,6 +137,7 @@ def test_the_peak_grid_tables_are_the_kernels_harmonics_on_the_grid():
     assert response._tables(np.arange(1, 27), True)[0].shape == (26, response.GRID[True])
 
 
+@pytest.mark.slow  # a fresh interpreter compiles every kernel; their results stay in make test
 def test_the_threaded_kernel_compiles_first_in_a_fresh_process(tmp_path):
     # numba types a prange body differently when nothing else is compiled yet; a fresh cache
     # and a large first batch is what CI meets.

@@ -88,6 +88,15 @@ def _check_against_oracle(engine, space, designs) -> None:
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
+def test_every_quantity_agrees_with_the_oracle_on_two_random_designs(case):
+    """Every case in make test, on one draw; the slow test below draws six times as many."""
+    engine, space = CASES[case]
+    designs = space.sample(np.random.default_rng(2024), 2)
+    _check_against_oracle(engine, space, designs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(CASES))
 @settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_every_quantity_agrees_with_the_oracle_on_random_designs(case, seed):

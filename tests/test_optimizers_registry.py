@@ -252,6 +252,7 @@ def _can_build_offline() -> bool:
     return (major, minor) >= (70, 1) or importlib.util.find_spec("wheel") is not None
 
 
+@pytest.mark.slow  # pip builds the example; its entry point is found in-process in make test
 def test_the_example_package_installs_and_runs(tmp_path):
     """pip-install the example into a scratch target (not the shared venv, so nothing is left
     to uninstall) and run it from a fresh interpreter, which finds it through its entry point.

@@ -150,6 +150,7 @@ def test_the_floor_uses_the_engines_second_order_force():
     assert floor["random_top_mode_hz"] < floor["order_2_hz"] / 2
 
 
+@pytest.mark.slow  # three tiny runs; make test kills a suite run (tests/test_suite_compare.py)
 def test_sigkill_loses_no_finished_run_and_fresh_starts_over(tmp_path):
     out = tmp_path / "killed"
     process = subprocess.Popen(

@@ -33,7 +33,10 @@ def test_harmonic_solution_satisfies_the_equation_of_motion(design, engine, t0):
     assert np.abs(lhs - force).max() <= 1e-9 * scale
 
 
-@pytest.mark.parametrize("name", ["paper-run-1", "paper-run-4"])
+# RK45 over many periods takes seconds: make test integrates one design, make test-long both.
+@pytest.mark.parametrize(
+    "name", ["paper-run-1", pytest.param("paper-run-4", marks=pytest.mark.slow)]
+)
 def test_rk45_from_the_harmonic_state_reproduces_the_orbit_and_d(name):
     design = PAPER_DESIGNS[name]
     response = steady_state(design)
