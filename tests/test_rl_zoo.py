@@ -179,6 +179,7 @@ def test_the_readme_command_trains_and_saves_a_model(tmp_path):
 
 
 @needs_zoo
+@pytest.mark.slow  # a second rl-zoo3 training run; the README's PPO command stays in make test
 @pytest.mark.timeout(320)
 def test_sac_from_the_yaml_path_on_a_problem_given_on_the_command_line(tmp_path):
     args = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac"]

@@ -47,6 +47,12 @@ SCRIPTS = {
 }
 
 
+# The scripts share their Dask start-up code: make test starts compare.py, make test-long all three.
+SCRIPT_PARAMS = [
+    pytest.param(name, marks=[] if name == "compare" else [pytest.mark.slow]) for name in SCRIPTS
+]
+
+
 def _script(name: str, tmp_path: Path, *flags: str) -> subprocess.CompletedProcess:
     command, *rest = SCRIPTS[name]
     out = tmp_path / ("best_known.json" if name == "best_known" else "out")
@@ -102,7 +108,7 @@ def workerless_scheduler():
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("name", list(SCRIPTS))
+@pytest.mark.parametrize("name", SCRIPT_PARAMS)
 def test_a_silent_scheduler_ends_in_time_with_exit_2(tmp_path, silent_server, name):
     start = time.monotonic()
     result = _script(name, tmp_path, "--scheduler", silent_server, "--connect-timeout", "1.5")
@@ -124,7 +130,7 @@ def test_a_refused_connection_ends_in_time_with_exit_2(tmp_path):
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("name", list(SCRIPTS))
+@pytest.mark.parametrize("name", SCRIPT_PARAMS)
 def test_a_scheduler_without_workers_ends_in_time_with_exit_2(tmp_path, workerless_scheduler, name):
     start = time.monotonic()
     result = _script(name, tmp_path, "--scheduler", workerless_scheduler, "--worker-timeout", "1.5")
