@@ -232,7 +232,11 @@ def test_a_corrupt_best_known_file_is_named_and_nothing_runs(tmp_path):
 # --- one process per store; read-only stores -------------------------------------------------
 
 
-@pytest.mark.parametrize("script", ["compare", "reproduce_paper"])
+# The lock is the shared store's (mount_env.benchmark.store): make test checks it through compare
+# (a tiny run); reproduce_paper's tiny run draws its figures, which takes a while.
+@pytest.mark.parametrize(
+    "script", ["compare", pytest.param("reproduce_paper", marks=pytest.mark.slow)]
+)
 def test_a_store_in_use_by_another_run_is_refused(tmp_path, script):
     out = tmp_path / "out"
     out.mkdir()
