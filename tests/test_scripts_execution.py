@@ -178,6 +178,7 @@ def test_a_killed_pool_worker_is_replaced_and_its_job_resubmitted(tmp_path, monk
     assert [r["best_value"] for r in report.records] == [r["best_value"] for r in serial]
 
 
+@pytest.mark.slow  # a pool rebuilt twice; make test keeps the replaced worker's resubmission
 @pytest.mark.timeout(300)
 def test_a_job_that_always_kills_its_worker_fails_clearly_and_keeps_the_rest(tmp_path):
     store = RunStore(tmp_path / "runs.jsonl")
