@@ -221,6 +221,7 @@ def test_pool_workers_are_warm_before_their_first_timed_job(tmp_path, monkeypatc
 # --- two processes on one store --------------------------------------------------------------
 
 
+@pytest.mark.slow  # two long runs; the store's lock is refused in-process in make test
 @pytest.mark.timeout(300)
 def test_two_processes_on_one_store_never_run_a_job_twice(tmp_path):
     out = tmp_path / "cmp"
