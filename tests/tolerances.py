@@ -8,8 +8,8 @@ ulp per operation, ~1e-15 relative. The model is a small linear solve and eigenp
 harmonic; perturbing a design by 1e-14 relative moves its value by at most ~1e-12 relative (an
 amplification below 100, measured at the reference designs of tests/test_model_reference.py and
 at every committed best known), so round-off from another machine stays near 1e-13.
-``RECORDED_RTOL`` leaves four orders of magnitude above that, and any change to the model's
-equations or defaults moves the values by far more than 1e-9.
+``RECORDED_RTOL`` leaves four orders of magnitude above that and still catches any change to
+the model that moves a value by more than one part in 1e9.
 """
 
 RECORDED_RTOL = 1e-9
