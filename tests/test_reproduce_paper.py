@@ -132,6 +132,7 @@ def test_the_repeated_runs_table_matches_the_store_and_the_physics(tiny):
             assert table["alpha4 (°)"][i] == f"{design[21]:.1f}"
 
 
+@pytest.mark.slow  # it redraws every figure; make test reruns a suite and a comparison for nothing
 def test_a_rerun_executes_nothing_and_keeps_the_store(tiny):
     store = tiny["out"] / "runs.jsonl"
     before = store.read_bytes()
