@@ -1035,16 +1035,21 @@ def one_design_modes(
     values = eigenvalues.tolist()
     if not math.isfinite(sum(values)):  # LAPACK did not converge
         return None
-    if min(values) > 0.0:  # _modes and _rigid in Python floats: the same IEEE operations
+    if min(values) > 0.0:  # _modes in Python floats: the same IEEE operations
         hz = [math.sqrt(value) / _TWO_PI for value in values]
         squared = [f * f for f in hz]
-        bound = _RIGID_SHARE * max(squared)
         frequencies = np.array(hz)
-        rigid = np.array([f <= bound for f in squared])
+        common = min(squared) > _SUSPECT_SHARE * max(squared)
     else:  # a zero or negative eigenvalue: NumPy's own maximum decides the sign of zero
         frequencies = np.sqrt(np.maximum(eigenvalues, 0.0)) / _TWO_PI  # np.clip(·, 0, None)
-        squared = frequencies**2
-        rigid = squared <= _RIGID_SHARE * max(squared.tolist())
+        common = False
+    if common:
+        rigid = np.zeros(6, dtype=bool)  # what _rigid gives in the common case
+    else:  # the geometry decides, as on the general path
+        try:
+            rigid = _rigid(frequencies[None, :], one.batch().parts.positions_m)[0]
+        except ValueError:
+            return None  # unresolved: the general path raises it
     return OneDesignModes(one.solution.peaks[0], frequencies, rigid)
 
 

@@ -136,6 +136,7 @@ def test_the_repeated_runs_table_matches_the_store_and_the_physics(tiny):
             assert table["alpha4 (°)"][i] == f"{design[21]:.1f}"
 
 
+@pytest.mark.slow  # it redraws every figure; make test reruns a suite and a comparison for nothing
 def test_a_rerun_executes_nothing_and_keeps_the_store(tiny):
     store = tiny["out"] / "runs.jsonl"
     before = store.read_bytes()
@@ -154,6 +155,7 @@ def test_the_floor_uses_the_engines_second_order_force():
     assert floor["random_top_mode_hz"] < floor["order_2_hz"] / 2
 
 
+@pytest.mark.slow  # three tiny runs; make test kills a suite run (tests/test_suite_compare.py)
 def test_sigkill_loses_no_finished_run_and_fresh_starts_over(tmp_path):
     out = tmp_path / "killed"
     process = subprocess.Popen(

@@ -33,7 +33,10 @@ def test_harmonic_solution_satisfies_the_equation_of_motion(design, engine, t0):
     assert np.abs(lhs - force).max() <= 1e-9 * scale
 
 
-@pytest.mark.parametrize("name", ["paper-run-1", "paper-run-4"])
+# RK45 over many periods takes seconds: make test integrates one design, make test-long both.
+@pytest.mark.parametrize(
+    "name", ["paper-run-1", pytest.param("paper-run-4", marks=pytest.mark.slow)]
+)
 def test_rk45_from_the_harmonic_state_reproduces_the_orbit_and_d(name):
     design = PAPER_DESIGNS[name]
     response = steady_state(design)
@@ -51,6 +54,7 @@ def test_rk45_from_the_harmonic_state_reproduces_the_orbit_and_d(name):
     assert np.allclose(run.mount_peaks(), response.mount_peaks_m, rtol=1e-6)
 
 
+@pytest.mark.slow  # 2.5 s of motion at rtol 1e-7, the longest test; the orbit one stays
 def test_rk45_from_rest_on_a_heavily_damped_engine_converges_to_the_harmonic_d():
     # β_d = 0.2 s gives the lowest mode (≈ 1.1 Hz) a damping ratio of about 0.7.
     engine = dataclasses.replace(PAPER_ENGINE, mount_damping_s=0.2)
