@@ -426,6 +426,14 @@ def policy_path(settings: Any, algorithm: str, identity: Mapping[str, Any]) -> P
     return Path(settings.out) / "policies" / f"{stem}.zip"
 
 
+def committed_policy(folder: Path, algorithm: str) -> Path:
+    """The one saved ``algorithm`` policy under ``folder/policies`` (any identity), for
+    re-evaluating a committed result; ``folder/policies/<algorithm>-*.zip`` when there is not
+    exactly one (the caller reports it missing or ambiguous)."""
+    found = sorted((Path(folder) / "policies").glob(f"{algorithm}-*steps-seed*.zip"))
+    return found[0] if len(found) == 1 else Path(folder) / "policies" / f"{algorithm}-*.zip"
+
+
 def train_or_load(
     folder: Path,
     algorithm: str,

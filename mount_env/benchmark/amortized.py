@@ -866,7 +866,7 @@ def verify(folder: Path) -> tuple[bool, str]:
     """
     import json
 
-    from ._policy_experiments import _model_class, _quiet_torch
+    from ._policy_experiments import _model_class, _quiet_torch, committed_policy
     from .verify import BEST_KNOWN_RTOL, Check, render
 
     path = Path(folder) / "results.json"
@@ -899,7 +899,7 @@ def verify(folder: Path) -> tuple[bool, str]:
             )
         )
     for algorithm in settings.algorithms:
-        zip_path = Path(folder) / "policies" / f"{algorithm}.zip"
+        zip_path = committed_policy(Path(folder), algorithm)
         if not zip_path.is_file():
             checks.append(Check(algorithm, "committed policy", str(zip_path), "missing", False))
             continue

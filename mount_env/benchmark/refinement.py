@@ -692,7 +692,7 @@ def verify(folder: Path) -> tuple[bool, str]:
     import json
 
     from .. import problems as registry
-    from ._policy_experiments import _model_class, _quiet_torch
+    from ._policy_experiments import _model_class, _quiet_torch, committed_policy
     from .verify import BEST_KNOWN_RTOL, Check, render
 
     path = Path(folder) / "results.json"
@@ -728,7 +728,7 @@ def verify(folder: Path) -> tuple[bool, str]:
     env = _make_env(settings)
     try:
         for algorithm in stored["algorithms"]:
-            zip_path = Path(folder) / "policies" / f"{algorithm}.zip"
+            zip_path = committed_policy(Path(folder), algorithm)
             if not zip_path.is_file():
                 checks.append(Check(algorithm, "committed policy", str(zip_path), "missing", False))
                 continue
