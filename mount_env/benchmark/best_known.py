@@ -59,7 +59,7 @@ from .jobs import (
     out_path,
     positive_flag,
     result_provenance,
-    script_main,
+    verifying_main,
 )
 from .outputs import committed_reason, default_out
 from .store import RunStore, atomic_write_text
@@ -620,17 +620,10 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        settings = parse_args(argv)
-        if isinstance(settings, VerifyBestKnown):
-            agrees, text = verify(settings)
-            print(text, end="")
-            return 0 if agrees else 1
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return script_main(
-        lambda _: settings,
+    return verifying_main(
+        parse_args,
+        VerifyBestKnown,
+        verify,
         run,
         lambda lines: "\n".join(lines) + "\n",
         argv,

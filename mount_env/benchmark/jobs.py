@@ -74,6 +74,7 @@ __all__ = [
     "result_provenance",
     "run_job",
     "spec_key",
+    "verifying_main",
     "warm_up",
 ]
 
@@ -1329,6 +1330,36 @@ def script_main(
         try:
             with invoked_as(script, argv) if script else nullcontext():
                 result = run(parse_args(argv))
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(render(result), end="")
+        return 0
+
+    return guarded(body)
+
+
+def verifying_main(
+    parse_args: Callable[[list[str] | None], Any],
+    verify_settings: type,
+    verify: Callable[[Any], tuple[bool, str]],
+    run: Callable[[Any], Any],
+    render: Callable[[Any], str],
+    argv: list[str] | None,
+    script: str,
+) -> int:
+    """:func:`script_main` for a script with a ``--verify`` mode: settings of type
+    ``verify_settings`` print ``verify``'s report and exit 0 when it agrees, 1 when it does not."""
+
+    def body() -> int:
+        try:
+            settings = parse_args(argv)
+            with invoked_as(script, argv):
+                if isinstance(settings, verify_settings):
+                    agrees, text = verify(settings)
+                    print(text, end="")
+                    return 0 if agrees else 1
+                result = run(settings)
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

@@ -43,7 +43,7 @@ from .jobs import (
     out_path,
     positive_flag,
     result_provenance,
-    script_main,
+    verifying_main,
 )
 from .outputs import add_update_flag, default_out, resolve_out
 from .report import plot_convergence, regroup, simple_markdown_table
@@ -777,17 +777,10 @@ def verify(settings: VerifySettings) -> tuple[bool, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        settings = parse_args(argv)
-        if isinstance(settings, VerifySettings):
-            agrees, text = verify(settings)
-            print(text, end="")
-            return 0 if agrees else 1
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return script_main(
-        lambda _: settings,
+    return verifying_main(
+        parse_args,
+        VerifySettings,
+        verify,
         run,
         lambda result: result["headline"],
         argv,
