@@ -936,8 +936,9 @@ def _solve_one(
         return None
     if setup.k_local is None:  # stiffness variables: k_local is the design's own
         parts = space._cut(row)  # the checks of DesignSpace.split were just made
-        if not parts.stiffness_n_m.min() > 0.0:
-            return None
+        k = parts.stiffness_n_m
+        if not (k.min() >= RESOLVED_MAGNITUDE[0] and k.max() <= RESOLVED_MAGNITUDE[1]):
+            return None  # _as_batch's refusal, with its message
         k_local = _local_stiffness(parts, setup.engines)
     else:
         k_local = setup.k_local
