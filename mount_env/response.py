@@ -523,6 +523,10 @@ origin (of their extent along the line) count as coincident (collinear): see :fu
 A lateral offset ε over a span L leaves a mode of ω² ∝ (ε/L)², which at 1e-7 is at the rounding
 level of the other modes' ω² and cannot be told from a free motion."""
 
+_NEAR_RIGID_SPREAD = 1e-4
+"""Mounts this close (relative) to one point or one line leave modes that may be too soft to
+resolve; such modes are flagged rigid rather than refused (see :func:`_rigid`)."""
+
 _SUSPECT_SHARE = 1e-9
 """Only a design whose lowest ω² is below this share of its largest can be rigid or unresolved,
 so only then is the geometry looked at (a cost the common case does not pay)."""
@@ -553,7 +557,7 @@ def _modes(stiffness: np.ndarray, engines: _Engines) -> tuple[np.ndarray, np.nda
     return np.sqrt(np.clip(eigenvalues, 0.0, None)) / (2.0 * np.pi), shapes
 
 
-def _rigid_count(positions: np.ndarray) -> np.ndarray:
+def _rigid_count(positions: np.ndarray, share: float = _RIGID_SPREAD) -> np.ndarray:
     """How many rigid-body modes each layout (B, n_m, 3) leaves free: 3 (coincident mounts),
     1 (collinear mounts) or 0.
 
@@ -569,8 +573,8 @@ def _rigid_count(positions: np.ndarray) -> np.ndarray:
     offsets = positions[:, 1:, :] - positions[:, :1, :]
     spread = np.linalg.svd(offsets, compute_uv=False)  # (B, min(n_m - 1, 3)), descending
     size = np.abs(positions).max(axis=(-1, -2))
-    coincident = spread[:, 0] <= _RIGID_SPREAD * size
-    collinear = spread[:, 1] <= _RIGID_SPREAD * spread[:, 0] if spread.shape[1] > 1 else True
+    coincident = spread[:, 0] <= share * size
+    collinear = spread[:, 1] <= share * spread[:, 0] if spread.shape[1] > 1 else True
     return np.where(coincident, 3, np.where(collinear, 1, 0))
 
 
@@ -583,6 +587,16 @@ def _rigid(frequencies: np.ndarray, positions: np.ndarray) -> np.ndarray:
     count = _rigid_count(positions)
     first_free = np.take_along_axis(squared, np.minimum(count, 5)[:, None], axis=-1)[:, 0]
     unresolved = first_free < RESOLVED_FREQUENCY_SHARE * squared[:, -1]
+    if unresolved.any():
+        # Mounts within _NEAR_RIGID_SPREAD of a point or a line leave modes too soft to resolve
+        # (ω² ∝ (offset/span)²): those are free motions to the model's resolution, so flagged
+        # rigid, not refused. A design inside the box may sit there; only a wide spread of
+        # stiffness or mass, on a layout that is not near-degenerate, is refused.
+        below = np.sum(squared < RESOLVED_FREQUENCY_SHARE * squared[:, -1:], axis=-1)
+        near = _rigid_count(positions, _NEAR_RIGID_SPREAD)
+        soft = unresolved & (below <= near)
+        count = np.where(soft, below, count)
+        unresolved &= ~soft
     if unresolved.any():
         bad = int(np.flatnonzero(unresolved)[0])
         raise ValueError(

@@ -263,3 +263,19 @@ def test_a_stiffness_spread_gives_no_rigid_mode_or_says_it_is_beyond_resolution(
     assert not result.rigid_body_modes.any()
     assert result.static_equilibrium.all() and np.isfinite(result.static_deflection_m).all()
     assert np.isfinite(result.roll_axis_angle_deg).all()
+
+
+def test_nearly_coincident_mounts_inside_the_box_are_flagged_rigid_not_refused():
+    """Mounts 1.2e-7 m apart (a design inside the paper box, found by hypothesis through an
+    environment step) leave modes of ~1e-7 Hz, below what the eigensolver resolves: they are free
+    motions to the model's resolution, flagged rigid, and the step must not raise."""
+    import gymnasium as gym
+
+    env = gym.make("mount_env/EngineMount-v0")
+    env.reset(seed=0)
+    action = np.full(env.action_space.shape, 8.21536503e-07)
+    action[0] = 0.0
+    _, reward, _, _, info = env.step(action)
+    assert np.isfinite(reward)
+    assert int(np.sum(info["rigid_body_modes"])) >= 1
+    env.close()
