@@ -73,8 +73,14 @@ def platform_info() -> dict[str, Any]:
     }
 
 
+RESULT_PATHS: tuple[str, ...] = ("results", "mount_env/problems/data", "benchmarks/last_*.json")
+"""Committed results, not code: a writer rewriting them (its plots before its table) does not make
+the commit it records dirty."""
+
+
 def git_commit(repo: Path | None = None) -> str | None:
-    """The mount-env commit (``+dirty`` if tracked files differ), ``None`` outside a checkout."""
+    """The mount-env commit (``+dirty`` if tracked code differs; :data:`RESULT_PATHS` do not
+    count), ``None`` outside a checkout."""
     root = Path(repo) if repo is not None else _REPO
     try:
         head = subprocess.run(
@@ -85,7 +91,8 @@ def git_commit(repo: Path | None = None) -> str | None:
             check=True,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", "."]
+            + [f":(exclude){path}" for path in RESULT_PATHS],
             capture_output=True,
             text=True,
             timeout=10,
