@@ -484,3 +484,14 @@ def test_reproduce_paper_verify_refuses_flags_that_choose_the_run(tmp_path):
         assert paper.main(["--verify-out", str(tmp_path)]) == 2
     text = err.getvalue()
     assert "drop --budget" in text and "no paper.md" in text and "needs --verify" in text
+
+
+def test_the_provenance_of_a_paper_md_is_read(tmp_path):
+    """reproduce_paper.py writes its provenance into paper.md, not results.md."""
+    prov = provenance.collect("python experiments/reproduce_paper.py")
+    (tmp_path / "paper.md").write_text(
+        "# The paper\n\n" + provenance.markdown(prov), encoding="utf-8"
+    )
+    found = v.read_provenance(tmp_path)
+    assert found is not None and found["versions"]["numpy"] == prov["versions"]["numpy"]
+    assert found["platform"]["cpu"] == prov["platform"]["cpu"]

@@ -241,7 +241,7 @@ def read_provenance(folder: Path) -> dict[str, Any] | None:
     """The committed provenance (:func:`provenance.collect`'s dict), or None when it has none.
 
     Looked for in ``provenance.json``, in ``results.json``'s ``provenance`` field, then in the
-    ``## Provenance`` section of ``results.md`` (which gives the versions, CPU and Python).
+    ``## Provenance`` section of ``results.md`` or ``paper.md`` (versions, CPU and Python).
     """
     folder = Path(folder)
     for name, field in (("provenance.json", None), ("results.json", "provenance")):
@@ -251,8 +251,8 @@ def read_provenance(folder: Path) -> dict[str, Any] | None:
             data = data.get(field) if field and isinstance(data, dict) else data
             if isinstance(data, dict) and "versions" in data:
                 return data
-    md_path = folder / "results.md"
-    if not md_path.is_file():
+    md_path = next((folder / n for n in ("results.md", "paper.md") if (folder / n).is_file()), None)
+    if md_path is None:
         return None
     md = md_path.read_text(encoding="utf-8")
     if "## Provenance" not in md:
