@@ -42,11 +42,12 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check .
 
 # The tests but those marked slow (a fast test of each capability stays); test-long: all of them.
+# Both run in parallel worker processes (pytest-xdist), one per core, at most 4.
 test: lint
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" --numprocesses=auto --maxprocesses=4
 
 test-long: lint
-	$(PY) -m pytest
+	$(PY) -m pytest --numprocesses=auto --maxprocesses=4
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -74,6 +74,7 @@ def run(*args: object) -> None:
 
 harmonic_peaks = nb.njit(cache=True, error_model="numpy")(_kernel.harmonic_peaks)
 stiffness_batch = nb.njit(cache=True, error_model="numpy")(_kernel.stiffness_batch)
+forces_batch = nb.njit(cache=True, error_model="numpy")(_kernel.forces_batch)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -81,7 +82,11 @@ def one_design(
     design: np.ndarray,
     n_mounts: int,
     k_local: np.ndarray,
-    forces: np.ndarray,
+    first_lead: int,
+    real: np.ndarray,
+    imag: np.ndarray,
+    balance_scale: float,
+    engine_forces: np.ndarray,
     multipliers: np.ndarray,
     mass: np.ndarray,
     omega_base: np.ndarray,
@@ -95,9 +100,24 @@ def one_design(
     """The serial kernel on one design vector (d,), laid out as ``DesignSpace.split`` reads it.
 
     Writes K, D_i and P_i into ``out`` (36 + 2 n_m,) and returns whether they are all finite
-    (P_i only with ``want_forces``). The copies and checks that a batch of one would cost a few
-    microseconds each in Python happen here instead; the arithmetic is ``design_batch``'s.
+    (P_i only with ``want_forces``) and the design is. The copies, checks and the force harmonics
+    (:func:`mount_env._kernel.design_forces`, from the lead angles at ``first_lead``) that a batch
+    of one would cost a few microseconds each in Python happen here instead; the arithmetic is
+    ``forces_batch``'s and ``design_batch``'s.
     """
+    for index in range(design.shape[0]):
+        if not np.isfinite(design[index]):
+            return False
+    n_cylinders = real.shape[0] // 2
+    forces = np.empty((1, real.shape[1], 6), dtype=np.complex128)
+    _kernel.design_forces(
+        design[first_lead : first_lead + n_cylinders],
+        real,
+        imag,
+        balance_scale,
+        engine_forces,
+        forces[0],
+    )
     positions = np.empty((1, n_mounts, 3))
     angles = np.empty((1, n_mounts, 3))
     for m in range(n_mounts):

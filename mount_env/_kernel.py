@@ -109,6 +109,56 @@ def mount_system(
 
 
 @jitable
+def design_forces(
+    leads_deg: np.ndarray,
+    real: np.ndarray,
+    imag: np.ndarray,
+    balance_scale: float,
+    engine_forces: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """F_k (H, 6) of one design into out, from its lead angles (deg): ω² U_b Σ_j trig_j
+    (real_j + i imag_j) + Σ_s scales_s parts_s, with trig = (cos α_j, sin α_j) and the
+    design-free term ``engine_forces`` (H, 6) given.
+
+    :func:`excitation.combine`'s arithmetic (its einsum loops sum over j in order from zero, then
+    scale and add), written once here so that the compiled paths give a design the same
+    harmonics whether it is evaluated alone or in a batch of any size.
+    """
+    n_cylinders = leads_deg.shape[0]
+    trig = np.empty(2 * n_cylinders)
+    for j in range(n_cylinders):
+        angle = math.radians(leads_deg[j])
+        trig[j] = math.cos(angle)
+        trig[n_cylinders + j] = math.sin(angle)
+    scale = complex(balance_scale, 0.0)
+    for h in range(real.shape[1]):
+        for c in range(real.shape[2]):
+            re = 0.0
+            im = 0.0
+            for j in range(2 * n_cylinders):
+                re += trig[j] * real[j, h, c]
+                im += trig[j] * imag[j, h, c]
+            out[h, c] = complex(re, im) * scale + engine_forces[h, c]
+
+
+def forces_batch(
+    leads_deg: np.ndarray,
+    real: np.ndarray,
+    imag: np.ndarray,
+    balance_scale: np.ndarray,
+    engine_forces: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`design_forces` for a batch: leads (B, n_cyl), ω² U_b (E,) and the design-free
+    term (E, H, 6) for E = 1 or B engines, into out (B, H, 6)."""
+    shared = balance_scale.shape[0] == 1
+    for b in range(leads_deg.shape[0]):
+        e = 0 if shared else b
+        design_forces(leads_deg[b], real, imag, balance_scale[e], engine_forces[e], out[b])
+
+
+@jitable
 def solve_in_place(a: np.ndarray, n: int) -> bool:
     """Gaussian elimination with partial pivoting on the augmented matrix a (n, n + 1): the
     solution overwrites column n (the diagonal then holds the pivots' reciprocals)."""

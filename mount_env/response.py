@@ -397,8 +397,7 @@ def _solve(
     n_designs, n_mounts = parts.positions_m.shape[:2]
     n_harmonics = engines.n_harmonics
     cos_table, sin_table = engines.tables
-    with np.errstate(over="ignore", invalid="ignore"):  # reported by the checks below
-        forces = combine(np.deg2rad(parts.leads_deg), *engines.forces)
+    forces = _forces(parts.leads_deg, engines, backend)
     stiffness = np.empty((n_designs, 6, 6))
     peaks = np.empty((n_designs, n_mounts))
     force_peaks = np.empty((n_designs, n_mounts))
@@ -434,6 +433,28 @@ def _solve(
     if want_forces:
         _check_finite(force_peaks, "peak transmitted force")
     return _Solution(stiffness, peaks, force_peaks if want_forces else None, q if want_q else None)
+
+
+def _forces(leads_deg: np.ndarray, engines: _Engines, backend: str) -> np.ndarray:
+    """F_k (B, H, 6) of a batch: :func:`excitation.combine`, compiled for the numba backend
+    (``_kernel.forces_batch``, the loop the one-design path runs, so that a design's harmonics
+    do not depend on the batch it is in); overflow is reported by the caller's checks."""
+    parts, (real, imag), scales, balance_scale = engines.forces
+    with np.errstate(over="ignore", invalid="ignore"):
+        if backend != "numba":
+            return combine(np.deg2rad(leads_deg), parts, (real, imag), scales, balance_scale)
+        engine_forces = np.einsum("...j,jkc->...kc", scales, parts)  # combine's design-free term
+    n_harmonics = real.shape[1]
+    forces = np.empty((leads_deg.shape[0], n_harmonics, 6), dtype=complex)
+    _compiled().forces_batch(
+        np.ascontiguousarray(leads_deg, dtype=float),
+        real,
+        imag,
+        np.ascontiguousarray(np.reshape(balance_scale, -1), dtype=float),
+        np.ascontiguousarray(np.reshape(engine_forces, (-1, n_harmonics, 6))),
+        forces,
+    )
+    return forces
 
 
 def _check_stiffness(stiffness: np.ndarray, batch: _Batch, engines: _Engines) -> None:
@@ -816,19 +837,16 @@ class _OneDesign(NamedTuple):
     engines: _Engines
     engine_forces: np.ndarray
     """Σ_s scales_s parts_s of :func:`excitation.combine`: the part of the force harmonics that
-    does not depend on the design, computed by the same einsum."""
-    balance_scale: np.ndarray
-    """ω² U_b as ``combine`` broadcasts it, (1, 1)."""
+    does not depend on the design, computed by the same einsum, (H, 6)."""
+    balance_scale: float
+    """ω² U_b."""
     plain: bool
     """False when the general path must run anyway: the resonance check applies to this
     engine (β_d ω below :data:`_RESONANCE_DAMPING`)."""
     k_local: np.ndarray | None
     """The engine's local stiffness for this space's mounts (None: the design's own)."""
-    leads: slice
-    """Where the lead angles sit in a design of this space."""
-    quiet: bool
-    """Whether the harmonics of any lead angles stay far below overflow (|cos|, |sin| ≤ 1), so
-    that no floating-point warning can arise and ``np.errstate`` (2 µs) can be skipped."""
+    first_lead: int
+    """Where the lead angles start in a design of this space."""
 
 
 _ONE_DESIGN_SPACES = 16
@@ -856,12 +874,6 @@ def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesi
             engine_forces = np.einsum("...j,jkc->...kc", scales, parts)
         engine_forces.setflags(write=False)  # kept on the engine and shared by every call
         plain = bool(np.min(engines.beta * engines.omega) >= _RESONANCE_DAMPING)
-        scale = np.asarray(balance_scale)[..., None, None]
-        _, (real, imag), _, _ = engines.forces
-        with np.errstate(all="ignore"):
-            reach = real.shape[0] * max(np.abs(real).max(), np.abs(imag).max(), 0.0)
-            bound = reach * np.abs(scale).max() + np.abs(engine_forces).max()
-        quiet = bool(np.isfinite(bound) and bound < 1e300)
         if space.stiffness_variables:
             k_local = None
         else:
@@ -869,8 +881,9 @@ def _one_design_setup(engine: EngineSpec, space: DesignSpace | None) -> _OneDesi
                 k_local = _local_stiffness(space._cut(np.zeros((1, space.dim))), engines)
             except ValueError:  # factors for another number of mounts: the general path says so
                 k_local, plain = None, False
-        leads = slice(6 * space.n_mounts, 6 * space.n_mounts + space.n_cylinders)
-        entry = _OneDesign(space, engines, engine_forces, scale, plain, k_local, leads, quiet)
+        first_lead = 6 * space.n_mounts
+        scale = float(balance_scale)
+        entry = _OneDesign(space, engines, engine_forces, scale, plain, k_local, first_lead)
         store[id(space)] = entry
     return entry
 
@@ -888,21 +901,6 @@ def _fast_one(
     if name not in ("auto", "numba") or not _numba_available():
         return None
     return _solve_one(design, engine, space, "numba", want_forces)
-
-
-def _one_design_forces(
-    leads_deg: np.ndarray, real: np.ndarray, imag: np.ndarray, setup: _OneDesign
-) -> np.ndarray:
-    """:func:`excitation.combine` step by step, its design-free term taken from the set-up:
-    the same operations on the same arrays, so the same bits."""
-    lead_rad = np.deg2rad(leads_deg)
-    trig = np.concatenate([np.cos(lead_rad), np.sin(lead_rad)], axis=-1)
-    forces = np.empty((1, *real.shape[1:]), dtype=complex)
-    forces.real = np.einsum("...j,jkc->...kc", trig, real)
-    forces.imag = np.einsum("...j,jkc->...kc", trig, imag)
-    forces *= setup.balance_scale
-    forces += setup.engine_forces
-    return forces
 
 
 class _OneSolution(NamedTuple):
@@ -946,9 +944,9 @@ def _solve_one(
     else:
         return None
     flat = design if design.ndim == 1 else design[0]
-    if not np.isfinite(flat).all():
-        return None
     if setup.k_local is None:  # stiffness variables: k_local is the design's own
+        if not np.isfinite(flat).all():  # (the kernel checks the other designs itself)
+            return None
         parts = space._cut(row)  # the checks of DesignSpace.split were just made
         k = parts.stiffness_n_m
         if not (k.min() >= RESOLVED_MAGNITUDE[0] and k.max() <= RESOLVED_MAGNITUDE[1]):
@@ -959,18 +957,16 @@ def _solve_one(
     engines = setup.engines
     n_mounts = space.n_mounts
     _, (real, imag), _, _ = engines.forces
-    leads = row[:, setup.leads]
-    if setup.quiet:
-        forces = _one_design_forces(leads, real, imag, setup)
-    else:
-        with np.errstate(all="ignore"):  # anything non-finite goes back to the general path
-            forces = _one_design_forces(leads, real, imag, setup)
     out = np.empty(36 + 2 * n_mounts)
-    finite = _compiled().one_design(
-        np.ascontiguousarray(flat),
+    finite = _compiled().one_design(  # non-finite inputs or results: the general path decides
+        flat if flat.flags.c_contiguous else np.ascontiguousarray(flat),
         n_mounts,
         k_local,
-        forces,
+        setup.first_lead,
+        real,
+        imag,
+        setup.balance_scale,
+        setup.engine_forces,
         engines.multipliers,
         engines.mass,
         engines.omega_base,

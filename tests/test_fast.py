@@ -299,3 +299,29 @@ def test_the_one_design_set_up_follows_the_space_object_not_its_address():
     other = DesignSpace.paper(4, 4)
     assert response._one_design_setup(engine, other).space is other
     assert response._fast_one(design, engine, other, None, False) is None  # 22 values, 4 mounts
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 40))
+def test_the_compiled_force_harmonics_are_excitation_combine(seed, n):
+    """The numba paths build F_k with _kernel.forces_batch, combine's arithmetic in a loop; on
+    this machine's NumPy it may differ from combine's einsum only where einsum fuses a
+    multiply-add (some CPUs), i.e. by a few units in the last place of the largest term: the
+    tolerance, 1e-13 of the size of the terms, allows that and nothing a formula error gives."""
+    from mount_env import excitation
+    from mount_env.response import _engines, _forces
+
+    rng = np.random.default_rng(seed)
+    engine = [PAPER_ENGINE, ENGINES["i4-car"], ENGINES["v6-60"]][seed % 3]
+    engines = _engines(engine, n)
+    leads = rng.uniform(-360.0, 360.0, (n, engine.n_cylinders))
+    compiled = _forces(leads, engines, "numba")
+    reference = excitation.combine(np.deg2rad(leads), *engines.forces)
+    size = (
+        np.abs(engines.forces[1][0]).max() * abs(float(engines.forces[3]))
+        + np.abs(np.einsum("...j,jkc->...kc", engines.forces[2], engines.forces[0])).max()
+    )
+    assert np.abs(compiled - reference).max() <= 1e-13 * size * 2 * engine.n_cylinders
+    # One design alone gives the batch's bits (both from the same compiled loop).
+    alone = _forces(leads[-1:], engines, "numba")
+    assert alone.tobytes() == compiled[-1:].tobytes()

@@ -294,6 +294,7 @@ def test_a_suite_is_bit_identical_serially_on_a_pool_and_on_a_dask_local_cluster
     assert len(set(finals)) == len(finals)
 
 
+@pytest.mark.slow  # tests/test_benchmark.py kills compare.py runs at random moments too
 @pytest.mark.timeout(300)
 def test_sigkill_during_a_suite_run_then_a_rerun_gives_each_job_exactly_once(
     tmp_path, run_with_kills
