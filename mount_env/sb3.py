@@ -49,13 +49,24 @@ _PER_ENV_ATTRIBUTES = ("np_random", "np_random_seed")
 """Vector-env attributes that hold one value per sub-environment (indexed by ``get_attr``)."""
 
 
-def make_vec_env(env_id: str, n_envs: int, *, seed: int | None = None, **env_kwargs: Any) -> VecEnv:
+def make_vec_env(
+    env_id: str,
+    n_envs: int,
+    *,
+    seed: int | None = None,
+    monitor: bool = True,
+    **env_kwargs: Any,
+) -> VecEnv:
     """``n_envs`` sub-environments of ``env_id`` as one SB3 ``VecEnv`` stepped in one batched call.
 
     ``env_kwargs`` go to the environment (``problem=``, ``max_steps=``, ...). ``seed`` is applied
     at the first reset, sub-environment i getting ``seed + i``, as SB3's own ``make_vec_env`` and
-    ``VecEnv.seed`` do; it also seeds the action space. Raises ValueError for ``n_envs < 1``, an
-    unregistered id (listing this package's ids) or an id without a vector entry point.
+    ``VecEnv.seed`` do; it also seeds the action space. With ``monitor`` (the default) the adapter
+    is wrapped in SB3's ``VecMonitor``, so that an agent logs ``ep_rew_mean``/``ep_len_mean`` and
+    ``evaluate_policy`` reads whole episodes, as SB3's own ``make_vec_env`` gives with its
+    ``Monitor`` per env; ``monitor=False`` returns the bare :class:`MountVecEnv`. Raises
+    ValueError for ``n_envs < 1``, an unregistered id (listing this package's ids) or an id
+    without a vector entry point.
     """
     if isinstance(n_envs, bool) or not isinstance(n_envs, numbers.Integral) or n_envs < 1:
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
@@ -63,6 +74,8 @@ def make_vec_env(env_id: str, n_envs: int, *, seed: int | None = None, **env_kwa
         isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0
     ):
         raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    if not isinstance(monitor, bool | np.bool_):
+        raise ValueError(f"monitor must be True or False, got {monitor!r}")
     if not isinstance(env_id, str) or env_id not in gym.registry:
         raise ValueError(
             f"env_id {env_id!r} is not a registered Gymnasium id; mount_env ids: {list(ENV_IDS)}"
@@ -80,6 +93,10 @@ def make_vec_env(env_id: str, n_envs: int, *, seed: int | None = None, **env_kwa
     if seed is not None:
         adapter.seed(int(seed))
         adapter.action_space.seed(int(seed))
+    if monitor:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        return VecMonitor(adapter)
     return adapter
 
 

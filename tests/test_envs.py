@@ -43,6 +43,7 @@ INFO_KEYS = {
     "value",
     "penalized",
     "feasible",
+    "cost",
     "constraints",
 }
 

@@ -7,6 +7,7 @@ infos, exactly (the batched evaluation runs the same arithmetic, so no tolerance
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -24,6 +25,11 @@ from optimizers.rl import OneStepEnv, objective_vec_env
 
 REFINE = "mount_env/EngineMountRefine-v0"
 KWARGS: dict[str, dict[str, Any]] = {REFINE: {"max_steps": 2}}  # episodes end within the test
+
+
+def raw_vec_env(*args, **kwargs):
+    """The bare adapter (make_vec_env's default wraps it in VecMonitor, which adds infos)."""
+    return make_vec_env(*args, monitor=False, **kwargs)
 
 
 def assert_same(a: Any, b: Any, path: str = "") -> None:
@@ -69,7 +75,7 @@ def assert_same_steps(ours: MountVecEnv, theirs: DummyVecEnv, steps: int, seed: 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_the_adapter_equals_dummy_vec_env_step_for_step(env_id):
     kwargs = KWARGS.get(env_id, {})
-    ours, theirs = make_vec_env(env_id, 3, **kwargs), dummy(env_id, 3, **kwargs)
+    ours, theirs = raw_vec_env(env_id, 3, **kwargs), dummy(env_id, 3, **kwargs)
     assert ours.observation_space == theirs.observation_space
     assert ours.action_space == theirs.action_space
     assert ours.seed(11) == theirs.seed(11) == [11, 12, 13]
@@ -80,7 +86,7 @@ def test_the_adapter_equals_dummy_vec_env_step_for_step(env_id):
 
 
 def test_make_vec_env_seed_is_the_first_reset_seed():
-    ours = make_vec_env(REFINE, 2, seed=7, max_steps=3)
+    ours = raw_vec_env(REFINE, 2, seed=7, max_steps=3)
     theirs = dummy(REFINE, 2, max_steps=3)
     theirs.seed(7)
     assert_same_steps(ours, theirs, steps=4, seed=2)
@@ -88,7 +94,7 @@ def test_make_vec_env_seed_is_the_first_reset_seed():
 
 def test_options_equal_dummy_vec_env_for_all_and_for_each():
     designs = list(mount_env.PAPER_DESIGNS.values())
-    ours, theirs = make_vec_env(REFINE, 3, max_steps=2), dummy(REFINE, 3, max_steps=2)
+    ours, theirs = raw_vec_env(REFINE, 3, max_steps=2), dummy(REFINE, 3, max_steps=2)
     for options in (
         {"design": designs[0]},  # one dict for all: one reset call
         [{"design": designs[0]}, {}, {"design": designs[1]}],  # three groups, one mask each
@@ -102,7 +108,7 @@ def test_options_equal_dummy_vec_env_for_all_and_for_each():
 
 
 def test_sb3_wrappers_and_the_vec_env_protocol():
-    env = VecMonitor(VecCheckNan(make_vec_env("mount_env/EngineMount-v0", 4, seed=0)))
+    env = VecMonitor(VecCheckNan(raw_vec_env("mount_env/EngineMount-v0", 4, seed=0)))
     env.reset()
     actions = np.zeros((4, 22), dtype=np.float32)
     _, rewards, dones, infos = env.step(actions)
@@ -110,7 +116,7 @@ def test_sb3_wrappers_and_the_vec_env_protocol():
     assert [info["episode"]["l"] for info in infos] == [1, 1, 1, 1]  # VecMonitor read the dones
     assert infos[0]["episode"]["r"] == pytest.approx(rewards[0], rel=1e-6)
 
-    raw = make_vec_env(REFINE, 3, seed=5)
+    raw = raw_vec_env(REFINE, 3, seed=5)
     raw.reset()
     assert raw.get_attr("render_mode") == [None, None, None]
     assert raw.get_attr("max_steps", indices=[0, 2]) == [20, 20]
@@ -132,7 +138,7 @@ def test_sb3_wrappers_and_the_vec_env_protocol():
 
 
 def test_render_tiles_one_picture_per_sub_environment():
-    env = make_vec_env("mount_env/EngineMount-v0", 2, seed=0, render_mode="rgb_array")
+    env = raw_vec_env("mount_env/EngineMount-v0", 2, seed=0, render_mode="rgb_array")
     env.reset()
     env.step(np.zeros((2, 22), dtype=np.float32))
     images = env.get_images()
@@ -188,10 +194,10 @@ def _train(env: Any) -> tuple[list[torch.Tensor], np.ndarray]:
 @pytest.mark.parametrize("env_id", ["mount_env/EngineMount-v0", REFINE])
 def test_seeded_ppo_is_reproducible_and_the_same_as_through_dummy_vec_env(env_id):
     kwargs = {"max_steps": 3} if env_id == REFINE else {}
-    first = _train(make_vec_env(env_id, 2, **kwargs))
-    second = _train(make_vec_env(env_id, 2, **kwargs))
+    first = _train(raw_vec_env(env_id, 2, **kwargs))
+    second = _train(raw_vec_env(env_id, 2, **kwargs))
     through_dummy = _train(dummy(env_id, 2, **kwargs))
-    untrained = _ppo(make_vec_env(env_id, 2, **kwargs))
+    untrained = _ppo(raw_vec_env(env_id, 2, **kwargs))
     initial = [p.detach().clone() for p in untrained.policy.parameters()]
     for run in (second, through_dummy):
         for p, q in zip(first[0], run[0], strict=True):
@@ -265,3 +271,19 @@ def test_objective_vec_env_equals_dummy_vec_env_over_one_step_envs():
     _, rewards, _, infos = limited.step(actions)
     np.testing.assert_array_equal(rewards, np.float32([-0.3125, -1.0, 0.0]))
     assert "value" in infos[1] and "value" not in infos[2] and limited.evaluated == 2
+
+
+def test_make_vec_env_monitors_episodes_by_default_so_ppo_logs_them():
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = make_vec_env("mount_env/EngineMount-v0", 4, seed=0)
+    assert isinstance(env, VecMonitor) and isinstance(env.venv, MountVecEnv)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=32)
+    assert len(model.ep_info_buffer) == 32  # one-step episodes: every one was recorded
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # evaluate_policy warns when the env is not monitored
+        mean, _ = evaluate_policy(model, env, n_eval_episodes=4)
+    assert np.isfinite(mean)
+    with pytest.raises(ValueError, match="monitor must be True or False, got 'yes'"):
+        make_vec_env("mount_env/EngineMount-v0", 2, monitor="yes")

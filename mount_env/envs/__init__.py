@@ -17,7 +17,14 @@ from __future__ import annotations
 
 import gymnasium
 
-from ._core import CONTEXT_FIELDS, CONTEXT_SPAN, PEAK_DECADES, PEAK_SCALE_UM, REWARD_TERMS
+from ._core import (
+    CONTEXT_FIELDS,
+    CONTEXT_SPAN,
+    PEAK_DECADES,
+    PEAK_SCALE_UM,
+    REWARD_MODES,
+    REWARD_TERMS,
+)
 from .engine_mount import EngineMountEnv, EngineMountVectorEnv
 from .engine_mount_randomized import (
     DEFAULT_ENGINE_RANGES,
@@ -37,6 +44,7 @@ __all__ = [
     "FAMILIES",
     "PEAK_DECADES",
     "PEAK_SCALE_UM",
+    "REWARD_MODES",
     "REWARD_TERMS",
     "EngineMountEnv",
     "EngineMountRandomizedEnv",

@@ -13,11 +13,15 @@ The reward is ``Σ_k reward_weights[k] · terms[k]`` over the named terms that
 :meth:`RewardMixin.reward_terms` computes from the problem's evaluation (by default
 ``value = −value`` and ``penalty = −(penalized − value)``, so the reward is −penalized); a subclass
 overrides ``reward_terms`` (and ``reward_term_names``, ``default_reward_weights``) to shape it.
+``reward=`` (:data:`REWARD_MODES`) then puts that sum on another scale: ``"log"`` or
+``"normalized"`` (order one); ``info["cost"]`` and ``info["feasible"]`` carry the constraints in
+the constrained-MDP convention whatever the scale.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
@@ -41,6 +45,7 @@ __all__ = [
     "CONTEXT_SPAN",
     "PEAK_DECADES",
     "PEAK_SCALE_UM",
+    "REWARD_MODES",
     "REWARD_TERMS",
     "MountEnvBase",
     "MountVectorEnvBase",
@@ -87,6 +92,19 @@ reward is the weighted sum of those present in ``reward_weights`` (default weigh
 reward is −penalized)."""
 
 _DEFAULT_WEIGHTS = {"value": 1.0, "penalty": 1.0}
+
+REWARD_MODES: tuple[str, ...] = ("value", "log", "normalized")
+"""The scales of ``reward=``, applied to W, the weighted sum of the reward terms (W = −penalized
+with the default weights): ``"value"`` W itself (the default, unchanged); ``"log"`` −log(−W);
+``"normalized"`` (log m − log(−W)) / (log m − log b), with m the median penalized value of
+:data:`REWARD_REFERENCE_DESIGNS` uniformly random designs of the problem (seed 0, its nominal
+scenarios) and b its best-known value: 0 at the random median, 1 at the best known, and of order
+one for anything a random draw gives (the random designs' worst on ``paper-admissible``, 34× their
+median, scores about −1.1). The logarithmic scales need −W > 0, which every registered problem's
+value is; a plugin problem's zero or negative value raises a ``ValueError``."""
+
+REWARD_REFERENCE_DESIGNS = 1024
+"""Random designs whose median penalized value anchors ``reward="normalized"``."""
 
 
 def engine_parameters(engine: EngineSpec) -> np.ndarray:
@@ -294,6 +312,40 @@ def _check_reward_weights(
     return weights
 
 
+def _check_reward_mode(reward: Any) -> str:
+    if not isinstance(reward, str) or reward not in REWARD_MODES:
+        raise ValueError(f"reward must be one of {list(REWARD_MODES)}, got {reward!r}")
+    return reward
+
+
+_REFERENCES: dict[int, tuple[Problem, float, float]] = {}
+
+
+def reward_reference(problem: Problem) -> tuple[float, float]:
+    """(m, b) of ``reward="normalized"`` (:data:`REWARD_MODES`) for a problem, computed once per
+    problem object: m from one batched evaluation of the seeded random designs."""
+    known = _REFERENCES.get(id(problem))
+    if known is not None and known[0] is problem:
+        return known[1], known[2]
+    if problem.best_known is None:
+        raise ValueError(
+            f'reward="normalized" needs a best-known value, and problem {problem.name!r} has '
+            'none (register one with its best_known, or use reward="log")'
+        )
+    designs = problem.random_designs(REWARD_REFERENCE_DESIGNS, seed=0)
+    median = float(np.median(evaluate_problem(problem, designs, with_frequencies=False).penalized))
+    best = float(problem.best_known.value)
+    if not 0.0 < best < median:
+        raise ValueError(
+            f'reward="normalized" needs 0 < best known < the random median on problem '
+            f"{problem.name!r}, got best known {best!r} and median {median!r}"
+        )
+    if len(_REFERENCES) >= 64:
+        _REFERENCES.clear()
+    _REFERENCES[id(problem)] = (problem, median, best)
+    return median, best
+
+
 def _check_render_mode(render_mode: Any, modes: Sequence[str]) -> None:
     if render_mode is not None and render_mode not in modes:
         raise ValueError(f"render_mode must be None or one of {list(modes)}, got {render_mode!r}")
@@ -400,6 +452,8 @@ def evaluation_batch(designs: np.ndarray, result: ProblemEvaluation) -> dict[str
     batch["value"] = result.value
     batch["penalized"] = result.penalized
     batch["feasible"] = result.feasible
+    # Σ_j max(0, g_j) of the worst case over the scenarios: the constrained-MDP cost (0 feasible)
+    batch["cost"] = np.clip(result.constraints, 0.0, None).sum(axis=-1)
     batch["constraints"] = {
         name: result.constraints[:, j] for j, name in enumerate(result.constraint_names)
     }
@@ -417,6 +471,9 @@ class RewardMixin:
     reward_term_names: ClassVar[tuple[str, ...]] = REWARD_TERMS
     default_reward_weights: ClassVar[Mapping[str, float]] = _DEFAULT_WEIGHTS
     reward_weights: dict[str, float]
+    reward_mode: str = "value"
+    """``reward=``: the scale of the reward (:data:`REWARD_MODES`)."""
+    problem: Problem
 
     def reward_terms(self, evaluation: ProblemEvaluation) -> dict[str, np.ndarray]:
         """Named reward terms of a batch (each (B,) float64; larger is better): ``value`` =
@@ -425,7 +482,8 @@ class RewardMixin:
         penalized = np.asarray(evaluation.penalized, dtype=np.float64)
         return {"value": -value, "penalty": -(penalized - value)}
 
-    def _rewards(self, evaluation: ProblemEvaluation) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def _weighted(self, evaluation: ProblemEvaluation) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The terms and their weighted sum W (B,), before ``reward=`` rescales it."""
         terms = self.reward_terms(evaluation)
         missing = [key for key in self.reward_weights if key not in terms]
         if missing:
@@ -434,6 +492,30 @@ class RewardMixin:
                 f"(it returns {list(terms)})"
             )
         return terms, weighted_reward(terms, self.reward_weights)
+
+    def _rewards(
+        self, evaluation: ProblemEvaluation, problem: Problem | None = None
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The terms and the rewards (B,) of a batch of ``problem`` (default: the env's)."""
+        terms, weighted = self._weighted(evaluation)
+        return terms, self._scaled(weighted, self.problem if problem is None else problem)
+
+    def _scaled(self, weighted: np.ndarray, problem: Problem) -> np.ndarray:
+        """W on the scale ``reward=`` names (:data:`REWARD_MODES`)."""
+        if self.reward_mode == "value":
+            return weighted
+        cost = -np.asarray(weighted, dtype=np.float64)
+        if not np.all(cost > 0.0):
+            bad = int(np.flatnonzero(~(cost > 0.0))[0])
+            raise ValueError(
+                f'reward="{self.reward_mode}" needs a positive penalized value (minus the '
+                f"weighted reward terms), got {cost[bad]!r} on problem {problem.name!r}"
+            )
+        log_cost = np.log(cost)
+        if self.reward_mode == "log":
+            return -log_cost
+        median, best = reward_reference(problem)
+        return (math.log(median) - log_cost) / (math.log(median) - math.log(best))
 
 
 def weighted_reward(terms: Mapping[str, np.ndarray], weights: Mapping[str, float]) -> np.ndarray:
@@ -531,8 +613,12 @@ class MountEnvBase(RewardMixin, gym.Env[np.ndarray, np.ndarray]):
         problem: Problem,
         render_mode: str | None,
         reward_weights: Mapping[str, float] | None,
+        reward: str = "value",
     ) -> None:
         _check_render_mode(render_mode, self.metadata["render_modes"])
+        self.reward_mode = _check_reward_mode(reward)
+        if self.reward_mode == "normalized":
+            reward_reference(problem)  # computed once per problem; a missing best known says so
         self.problem: Problem = problem
         self.engine: EngineSpec = problem.scenarios[0]
         self.design_space: DesignSpace = problem.space
@@ -610,11 +696,11 @@ class MountEnvBase(RewardMixin, gym.Env[np.ndarray, np.ndarray]):
 
         result = self._batch_evaluation(actions)
         n, m = result.value.shape[0], self.problem.n_constraints
-        rewards = self._rewards(result)[1] if n else np.zeros(0)
+        weighted = self._weighted(result)[1] if n else np.zeros(0)  # on any reward= scale
         return ConstrainedValues(
             np.asarray(result.value, dtype=float).copy(),
             np.asarray(result.constraints, dtype=float).reshape(n, m).copy(),
-            -rewards,
+            -weighted,
         )
 
     def render(self) -> np.ndarray | None:
@@ -670,12 +756,16 @@ class MountVectorEnvBase(RewardMixin, VectorEnv[np.ndarray, np.ndarray, np.ndarr
         render_mode: str | None,
         reward_weights: Mapping[str, float] | None,
         single_observation_space: spaces.Box,
+        reward: str = "value",
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         _check_render_mode(render_mode, self.metadata["render_modes"])
+        self.reward_mode = _check_reward_mode(reward)
+        if self.reward_mode == "normalized":
+            reward_reference(problem)
         design_space = problem.space
         self.num_envs = int(num_envs)
         self.problem: Problem = problem
@@ -835,7 +925,15 @@ def _plain_problem(problem: Problem) -> bool:
     )
 
 
-_FAST_METHODS = ("_to_designs", "_evaluate", "_problem_evaluation", "reward_terms", "_rewards")
+_FAST_METHODS = (
+    "_to_designs",
+    "_evaluate",
+    "_problem_evaluation",
+    "reward_terms",
+    "_rewards",
+    "_weighted",
+    "_scaled",
+)
 """The hooks whose base versions the fast step reproduces; a subclass overriding one of them
 takes the general step."""
 
@@ -888,6 +986,8 @@ def _fast_design_step(
     reward = 0.0
     for key, weight in env.reward_weights.items():  # weighted_reward, term by term
         reward = reward + weight * terms[key]
+    if env.reward_mode != "value":  # the general step's arithmetic on a batch of one
+        reward = float(env._scaled(np.array([reward]), problem)[0])
     info: dict[str, Any] = {
         "design": design[0].copy(),
         "mount_peaks_um": peaks * 1e6,
@@ -897,6 +997,7 @@ def _fast_design_step(
         "value": value,
         "penalized": value,
         "feasible": True,
+        "cost": 0.0,
         "constraints": {},
         "reward_terms": terms,
     }

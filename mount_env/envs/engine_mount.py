@@ -81,6 +81,15 @@ class EngineMountEnv(MountEnvBase):
     designs score about −100 to −1400, the paper's Table 4 designs about −93). Subclass and
     override `reward_terms` (and `reward_term_names`, `default_reward_weights`) to shape it.
 
+    `reward=` puts that sum W on another scale (`mount_env.envs.REWARD_MODES`): `"value"` (the
+    default) is W itself; `"log"` is −log(−W), −log(penalized) by default; `"normalized"` is
+    (log m − log(−W)) / (log m − log b), 0 at the median m of 1024 seeded random designs and 1 at
+    the problem's best-known value b, so rewards are of order one on every problem (about −0.3
+    to 1 for random designs to the best known). Whatever the scale, `info["cost"]` is the
+    constraint violation Σ_j max(0, g_j) and `info["feasible"]` whether it is 0 (the
+    constrained-MDP convention), so a safe-RL method can use the constraints instead of the
+    penalty.
+
     ## Starting State
 
     Nothing to start from: `reset` returns the context; the design is the first action.
@@ -93,7 +102,8 @@ class EngineMountEnv(MountEnvBase):
     ## Info
 
     After `step`: `"design"` (physical, float64 (d,)), `"value"` (the problem's value, display
-    units), `"penalized"`, `"feasible"` (bool), `"constraints"` (dict of g by constraint name,
+    units), `"penalized"`, `"feasible"` (bool), `"cost"` (Σ_j max(0, g_j), 0.0 when feasible),
+    `"constraints"` (dict of g by constraint name,
     g <= 0 feasible; `env.unwrapped.constraint_names` lists them), `"mount_peaks_um"` (D_i,
     (n_mounts,)) and `"D_um"` (float, both the worst case over the scenarios),
     `"natural_frequencies_hz"` (six undamped modes, (6,)), `"rigid_body_modes"` (bool (6,): True
@@ -119,6 +129,7 @@ class EngineMountEnv(MountEnvBase):
     | `render_mode`    | `str` or None        | `None`         | `"rgb_array"` or `"human"`      |
     | `reward_weights` | `dict` or None       | 1.0 each       | weights of `reward_terms`       |
     | `problem`        | `str`, `Problem`, None | `"paper"`    | the problem (not with `engine`) |
+    | `reward`         | `str`                | `"value"`      | or `"log"`, `"normalized"`      |
 
     `engine=`/`design_space=` build a one-scenario, unconstrained problem of D; they cannot be
     combined with `problem=`. They may also be mappings of their fields (what
@@ -142,7 +153,8 @@ class EngineMountEnv(MountEnvBase):
 
     ## Version History
 
-    * v0: Initial version.
+    * v0: Initial version. `reward=` and `info["cost"]` were added without changing the default
+      rewards, observations or actions.
     """
 
     _env_name = "EngineMount-v0"
@@ -154,9 +166,10 @@ class EngineMountEnv(MountEnvBase):
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
+        reward: str = "value",
     ) -> None:
         resolved = resolve_problem(problem, engine, design_space)
-        self._setup(resolved, render_mode, reward_weights)
+        self._setup(resolved, render_mode, reward_weights, reward)
         self.observation_space = _context_space()
         self._reference = context_reference(problem, resolved)
         self._context = engine_context(self.engine, self._reference)
@@ -217,9 +230,10 @@ class EngineMountVectorEnv(MountVectorEnvBase):
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
+        reward: str = "value",
     ) -> None:
         resolved = resolve_problem(problem, engine, design_space)
-        self._setup(num_envs, resolved, render_mode, reward_weights, _context_space())
+        self._setup(num_envs, resolved, render_mode, reward_weights, _context_space(), reward)
         self._reference = context_reference(problem, resolved)
         self._observations[:] = engine_context(self.engine, self._reference)
 

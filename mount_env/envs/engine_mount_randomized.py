@@ -31,6 +31,7 @@ from ._core import (
     evaluation_batch,
     from_mapping,
     merge_infos,
+    reward_reference,
     scatter,
 )
 from .engine_mount import EngineMountEnv, EngineMountVectorEnv
@@ -407,6 +408,9 @@ def _set_family(env: Any, members: tuple[Problem, ...] | None, ranges: Any) -> N
         ranges, env.problems if env._family else [env.engine], env._reference, env._family
     )
     env.base_engine = env.engine
+    if env.reward_mode == "normalized":  # every member's anchors, so that a missing one says so now
+        for member in env.problems:
+            reward_reference(member)
 
 
 class EngineMountRandomizedEnv(EngineMountEnv):
@@ -513,6 +517,7 @@ class EngineMountRandomizedEnv(EngineMountEnv):
     | `ranges`         | `EngineRanges`   | default ranges | factor ranges drawn at reset      |
     | `render_mode`    | `str` or None    | `None`         | `"rgb_array"` or `"human"`        |
     | `reward_weights` | `dict` or None   | 1.0 each       | weights of `reward_terms`         |
+    | `reward`         | `str`            | `"value"`      | or `"log"`, `"normalized"`        |
     | `problem`        | `str`, `Problem` | `"paper"`      | the problem whose engines vary    |
     | `problems`       | `str`, sequence  | None           | a family (names, Problems or a    |
     |                  |                  |                | `FAMILIES` name); not `problem=`  |
@@ -551,12 +556,13 @@ class EngineMountRandomizedEnv(EngineMountEnv):
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
         problems: str | Sequence[str | Problem] | None = None,
+        reward: str = "value",
     ) -> None:
         members = None
         if problems is not None:
             members = resolve_family(problems, problem, engine, design_space)
             problem = members[0]
-        super().__init__(engine, design_space, render_mode, reward_weights, problem)
+        super().__init__(engine, design_space, render_mode, reward_weights, problem, reward)
         _set_family(self, members, ranges)
         self._factors = np.ones(len(EngineRanges.names()))
         self._member = 0
@@ -639,12 +645,15 @@ class EngineMountRandomizedVectorEnv(EngineMountVectorEnv):
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
         problems: str | Sequence[str | Problem] | None = None,
+        reward: str = "value",
     ) -> None:
         members = None
         if problems is not None:
             members = resolve_family(problems, problem, engine, design_space)
             problem = members[0]
-        super().__init__(num_envs, engine, design_space, render_mode, reward_weights, problem)
+        super().__init__(
+            num_envs, engine, design_space, render_mode, reward_weights, problem, reward
+        )
         _set_family(self, members, ranges)
         self._scenarios: list[tuple[EngineSpec, ...]] = [self.problem.scenarios] * self.num_envs
         self._rendered_engines: list[EngineSpec] = [s[0] for s in self._scenarios]
@@ -736,7 +745,7 @@ class EngineMountRandomizedVectorEnv(EngineMountVectorEnv):
             designs = member.space.to_physical(self.layout.member_part(normalized[rows], k))
             result = evaluate_problem(member, designs, [self._scenarios[i] for i in rows])
             batch = _pad_batch(evaluation_batch(designs, result), self.layout, k)
-            batch["reward_terms"], rewards[rows] = self._rewards(result)
+            batch["reward_terms"], rewards[rows] = self._rewards(result, member)
             mask = np.zeros(self.num_envs, dtype=np.bool_)
             mask[rows] = True
             part = scatter(batch, mask)

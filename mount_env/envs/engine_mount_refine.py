@@ -142,6 +142,7 @@ class EngineMountRefineEnv(MountEnvBase):
     | `max_step`       | `float`        | `0.1`          | largest move per variable, (0, 2] |
     | `render_mode`    | `str` or None  | `None`         | `"rgb_array"` or `"human"`        |
     | `reward_weights` | `dict` or None | 1.0 each       | weights of `reward_terms`         |
+    | `reward`         | `str`          | `"value"`      | or `"log"`, `"normalized"`        |
     | `problem`        | `str`, `Problem` or None | `"paper"` | the problem (not with `engine`) |
 
     `engine` and `design_space` may also be mappings of their fields, as `env.spec.to_json()`
@@ -168,10 +169,11 @@ class EngineMountRefineEnv(MountEnvBase):
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
+        reward: str = "value",
     ) -> None:
         _check_refine_args(max_steps, max_step)
         resolved = resolve_problem(problem, engine, design_space)
-        self._setup(resolved, render_mode, reward_weights)
+        self._setup(resolved, render_mode, reward_weights, reward)
         self.max_steps = int(max_steps)
         self.max_step = float(max_step)
         self.observation_space = _observation_space(self.design_space)
@@ -239,6 +241,7 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,
         problem: str | Problem | None = None,
+        reward: str = "value",
     ) -> None:
         _check_refine_args(max_steps, max_step)
         resolved = resolve_problem(problem, engine, design_space)
@@ -248,6 +251,7 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
             render_mode,
             reward_weights,
             _observation_space(resolved.space),
+            reward,
         )
         design_space = resolved.space
         self.max_steps = int(max_steps)
