@@ -1267,10 +1267,25 @@ def parse_args(
         help="where the rerun writes its store and tables (default out/verify/<name of DIR>, "
         "git-ignored); a rerun there resumes",
     )
+    parser.add_argument(
+        "--export",
+        nargs=2,
+        metavar=("FORMAT", "DIR"),
+        default=None,
+        help="also write this comparison's runs to DIR in FORMAT once they are done; FORMAT "
+        "'ioh' is the IOHprofiler format that IOHanalyzer and iohinspector read "
+        "(mount_env/benchmark/ioh.py; default: no export)",
+    )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     execution = execution_settings(args)
+    _export_flag(args.export, args.update)
     if args.verify is not None:
+        if args.export is not None:
+            raise ValueError(
+                "--export with --verify: export a run folder instead, e.g. "
+                "experiments/compare.py --export ioh DIR (after the run it names)"
+            )
         return _verify_settings(args, execution)
     if args.verify_out is not None:
         raise ValueError(f"--verify-out ({args.verify_out}) needs --verify DIR")
@@ -1306,6 +1321,39 @@ def parse_args(
     )
 
 
+EXPORT_FORMATS = ("ioh",)
+
+
+def _export_flag(value: Sequence[str] | None, update: bool) -> tuple[str, Path] | None:
+    """``--export FORMAT DIR``, checked before anything runs: a known format and a folder that
+    may be written (committed results only with ``--update``, as ``--out``)."""
+    if value is None:
+        return None
+    fmt, folder = value
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"--export: unknown format {fmt!r}; known: {', '.join(EXPORT_FORMATS)}")
+    try:
+        path = out_path(folder)
+    except argparse.ArgumentTypeError as error:
+        raise ValueError(f"--export DIR {folder!r}: {error}") from None
+    return fmt, resolve_out(path, path, update, flag="--export DIR")
+
+
+def _export(argv: list[str] | None, records: Sequence[Mapping[str, Any]]) -> None:
+    """The export ``--export`` asks for, of the records this run reports."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--export", nargs=2, default=None)
+    parser.add_argument("--update", action="store_true")
+    known = parser.parse_known_args(argv)[0]
+    chosen = _export_flag(known.export, known.update)
+    if chosen is None:
+        return
+    from . import ioh
+
+    written = ioh.export(records, chosen[1])
+    print(f"{chosen[0]} export: {len(written)} files under {chosen[1]}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     return guarded(lambda: _main(argv))
 
@@ -1322,8 +1370,10 @@ def _main(argv: list[str] | None) -> int:
                 result = run_suite(settings)
                 print(result["table"], end="")
                 print(f"tables and plots: {settings.out / 'results.md'}", file=sys.stderr)
+                _export(argv if argv is not None else sys.argv[1:], result["records"])
                 return 0
             result = run(settings)
+            _export(argv if argv is not None else sys.argv[1:], result["records"])
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
