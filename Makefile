@@ -1,13 +1,16 @@
 # Both targets set everything up from nothing but Python 3.11: they create or refresh .venv,
-# install the CPU build of torch first (a bare torch requirement would pull a CUDA build),
-# then the exact versions of requirements.lock (those that made results/), then the package
-# itself with its dev and extra-optimizers extras (the tests use both) and no further deps.
+# install torch first at the version pinned in requirements.lock (`pip install torch==X`: pip
+# takes the wheel its configuration finds for that version; on this project's build machine
+# that is the CPU build torch 2.13.0+cpu from a local wheel directory, while PyPI alone gives a
+# CUDA build on Linux: to get the CPU build there, see docs/getting-started.md), then the exact
+# versions of requirements.lock (those that made results/), then the package itself with its
+# dev and extra-optimizers extras (the tests use both) and no further deps.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: compare test test-long lint setup lock clean
+.PHONY: compare test test-long lint docs setup lock clean
 
 setup: $(STAMP)
 
@@ -33,9 +36,14 @@ lock:
 # evaluations per run) into the git-ignored out/verify/suite/ and check it against
 # results/suite/: exactly on the versions and platform that made it, within stated statistical
 # tolerances elsewhere; exit 1 with the differences listed when it does not agree. A rerun there
-# resumes. Regenerating the committed tables is `python experiments/compare.py`.
+# resumes. Regenerating the committed tables is `python experiments/compare.py`. ARGS passes
+# further flags through, e.g. make compare ARGS="--no-progress --workers 1".
 compare: $(STAMP)
-	$(PY) experiments/compare.py --verify results/suite
+	$(PY) experiments/compare.py --verify results/suite $(ARGS)
+
+# The manual (docs/, mkdocs.yml) as HTML in the git-ignored out/site/; any warning fails it.
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --site-dir out/site
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

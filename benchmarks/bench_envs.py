@@ -30,6 +30,8 @@ from mount_env.envs._core import engine_context
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _record
 import _record
 
+from mount_env._help import HelpFormatter
+
 BASELINE = "mount_env/EngineMount-v0"
 RANDOMIZED = "mount_env/EngineMountRandomized-v0"
 
@@ -112,7 +114,9 @@ def bench(num_envs: int, steps: int, repeats: int) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter, description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     parser.add_argument("--num-envs", type=int, default=1024, help="sub-environments (1024)")
     _record.add_arguments(parser)

@@ -23,6 +23,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _previous_
 
 import _record
 
+from mount_env._help import HelpFormatter
+
 
 def _median_seconds(function, repeats: int) -> float:
     function()  # warm-up: compilation, caches
@@ -281,7 +283,9 @@ def bench_vector_env(num_envs: int, steps: int, repeats: int) -> dict[str, float
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter, description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     _record.add_arguments(parser)
     args = parser.parse_args(argv)

@@ -47,6 +47,8 @@ from mount_env.sb3 import make_vec_env
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # for _record
 import _record
 
+from mount_env._help import HelpFormatter
+
 PHASES = ("physics", "vec_env", "policy_forward", "train", "sb3_rest")
 IMPLEMENTATIONS = ("adapter", "dummy")
 
@@ -187,7 +189,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter, description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--quick", action="store_true", help="fewer rollouts and repeats")
     parser.add_argument("--env-id", default="mount_env/EngineMount-v0", help="a mount_env id")
     parser.add_argument(

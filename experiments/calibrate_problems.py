@@ -25,6 +25,7 @@ import numpy as np
 
 import optimizers
 from mount_env import problems
+from mount_env._help import HelpFormatter
 from mount_env.benchmark import provenance
 from mount_env.benchmark.best_known import REPORT_NAME, best_known_report, write_report
 from mount_env.benchmark.jobs import invoked_as, out_path, result_provenance
@@ -152,8 +153,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    parser = argparse.ArgumentParser(prog="experiments/calibrate_problems.py", description=__doc__)
-    parser.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS))
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter, prog="experiments/calibrate_problems.py", description=__doc__
+    )
+    parser.add_argument(
+        "--problems",
+        default=",".join(DEFAULT_PROBLEMS),
+        help="comma-separated registered problems to calibrate",
+    )
     parser.add_argument("--random", type=int, default=5000, help="uniform random designs")
     parser.add_argument("--budget", type=int, default=3000, help="evaluations per CMA-ES run")
     parser.add_argument("--seeds", type=int, default=2, help="CMA-ES runs of each kind")

@@ -1,7 +1,7 @@
 """Benchmark every registered optimiser on every problem of the suite: tables and plots.
 
     python experiments/compare.py [--problems paper,i4-car,...] [--optimizers "aca,cmaes,..."]
-        [--budget-per-dim 100 | --budget N] [--seeds 5] [--out out/suite] [--update] [--workers N]
+        [--budget-per-dim 20 | --budget N] [--seeds 5] [--out out/suite] [--update] [--workers N]
         [--scheduler tcp://HOST:PORT] [--connect-timeout 10] [--worker-timeout 60] [--fresh]
     python experiments/compare.py --env mount_env/EngineMount-v0 [--budget 2000] ...
     python experiments/compare.py --problem NAME ...

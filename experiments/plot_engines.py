@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mount_env import ENGINES
+from mount_env._help import HelpFormatter
 from mount_env.benchmark.jobs import out_path
 from mount_env.benchmark.outputs import add_update_flag, default_out, resolve_out
 from mount_env.benchmark.store import atomic_output
@@ -114,7 +115,9 @@ def plot_spectrum(name: str, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="experiments/plot_engines.py", description=__doc__)
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter, prog="experiments/plot_engines.py", description=__doc__
+    )
     parser.add_argument(
         "--engine",
         default=DEFAULT_ENGINE,

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ._checks import long_path, short_path
+from ._help import HelpFormatter
 from .design import PAPER_DESIGNS, PAPER_SPACE, DesignSpace
 from .presets import ENGINES
 from .response import DOFS, evaluate
@@ -219,11 +220,26 @@ def _evaluate(args: argparse.Namespace) -> None:
     print(f"  natural frequencies (Hz) [dominant coordinate, its energy share]: {frequencies}")
 
 
+def program_name(argv0: str | None = None) -> str:
+    """How the user called this: the ``mount-env`` console script or ``python -m mount_env``,
+    so that the usage line shows a command that works as typed."""
+    name = Path(sys.argv[0] if argv0 is None else argv0).name
+    return "mount-env" if name in ("mount-env", "mount-env.exe") else "python -m mount_env"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m mount_env", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
+        prog=program_name(),
+        description=__doc__.split("\n")[0].replace("python -m mount_env", program_name()),
+    )
     commands = parser.add_subparsers(dest="command", required=True)
     evaluate_parser = commands.add_parser(
-        "evaluate", help="print the per-mount peaks, D and the natural frequencies of a design"
+        "evaluate",
+        help="print the per-mount peaks, D and the natural frequencies of a design",
+        description="Print the per-mount peaks, D and the natural frequencies of a design.\n\n"
+        + __doc__.split("\n\n", 1)[1].strip(),
+        formatter_class=HelpFormatter,
     )
     evaluate_parser.add_argument(
         "design", help="a preset (paper-run-1 … paper-run-5) or a .json/.csv design file"
@@ -231,10 +247,13 @@ def main(argv: list[str] | None = None) -> int:
     evaluate_parser.add_argument(
         "--engine",
         default="paper",
-        help=f"an engine preset (default paper): {', '.join(ENGINES)}",
+        help=f"an engine preset, one of {', '.join(ENGINES)}",
     )
     evaluate_parser.add_argument(
-        "--mounts", type=int, default=3, help="number of mounts of the design space: 3 or 4"
+        "--mounts",
+        type=int,
+        default=3,
+        help="number of mounts of the design space: 3 or 4",
     )
     evaluate_parser.set_defaults(run=_evaluate)
     args = parser.parse_args(argv)

@@ -104,3 +104,18 @@ def test_anything_but_an_exact_pin_is_refused(line):
     with pytest.raises(AssertionError):
         for req in pins(line).values():
             pinned_version(req)
+
+
+def test_the_makefile_says_what_its_torch_line_installs():
+    """Issue 22: the comment promised "the CPU build of torch" for a plain ``pip install
+    torch==X``, which gives a CUDA build from PyPI on Linux. The recipe installs the lock's pin;
+    the comment may promise the CPU build only where the recipe asks for the CPU index."""
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    recipe = makefile.split("$(STAMP):", 1)[1].split("\n\n", 1)[0]
+    line = next(s for s in recipe.splitlines() if "torch==" in s)
+    assert "grep -i '^torch==' requirements.lock" in line, "torch's version is the lock's"
+    comment = " ".join(s.lstrip("# ") for s in makefile.splitlines() if s.startswith("#"))
+    comment = comment.split("PYTHON ?=", 1)[0]
+    if "download.pytorch.org/whl/cpu" not in line:
+        assert not re.search(r"install the CPU build of torch", comment), comment
+    assert "requirements.lock" in comment.split("torch", 1)[1][:80]

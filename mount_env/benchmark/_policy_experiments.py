@@ -906,19 +906,40 @@ def csv_names(text: str) -> tuple[str, ...]:
 
 def add_training_flags(parser: argparse.ArgumentParser, default: Any, example: str) -> None:
     """--algorithms, --train-steps (help: ``example``), --n-envs and --train-seed."""
-    parser.add_argument("--algorithms", default=",".join(default.algorithms))
+    parser.add_argument(
+        "--algorithms",
+        default=",".join(default.algorithms),
+        help="comma-separated RL algorithms to train (stable-baselines3: ppo, sac)",
+    )
     parser.add_argument(
         "--train-steps",
         default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
         help=f"environment steps per algorithm, e.g. {example}",
     )
-    parser.add_argument("--n-envs", type=int, default=default.n_envs)
-    parser.add_argument("--train-seed", type=int, default=default.train_seed)
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=default.n_envs,
+        help="sub-environments the policy trains on, evaluated in one batched call per step",
+    )
+    parser.add_argument(
+        "--train-seed",
+        type=int,
+        default=default.train_seed,
+        help="seed of the training; sub-environment i resets with seed TRAIN_SEED + i, "
+        "disjoint from the held-out seeds",
+    )
 
 
 def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
     """--reward, --out, --update and --no-progress."""
-    parser.add_argument("--reward", choices=REWARDS, default=default.reward)
+    parser.add_argument(
+        "--reward",
+        choices=REWARDS,
+        default=default.reward,
+        help="what the policy trains on: log = -log(penalized value), the same optimum with "
+        "gradients not swamped by the penalties of random designs; raw = -penalized value",
+    )
     parser.add_argument(
         "--out",
         type=out_path,
@@ -927,7 +948,11 @@ def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
         "such as results/... need --update)",
     )
     add_update_flag(parser)
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress lines on stderr",
+    )
     parser.add_argument(
         "--verify",
         action="store_true",

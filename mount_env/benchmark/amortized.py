@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._help import HelpFormatter
+
 from ..envs import EngineRanges
 from ..problems import Problem
 from ._policy_experiments import (
@@ -788,6 +790,7 @@ def _nonneg(flag: str, value: int) -> int:
 def parse_args(argv: list[str] | None = None) -> AmortizedSettings:
     """The settings of ``experiments/amortized.py`` (ValueError naming the flag)."""
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="experiments/amortized.py",
         description="Train PPO/SAC over a family of engines and compare their zero-shot designs "
         "with per-engine CMA-ES and random search on held-out engines.",
@@ -805,8 +808,16 @@ def parse_args(argv: list[str] | None = None) -> AmortizedSettings:
         default=len(default.test_seeds),
         help=f"held-out engines, reset seeds {TEST_SEED_BASE} + i",
     )
-    parser.add_argument("--budgets", default=",".join(map(str, default.budgets)))
-    parser.add_argument("--baselines", default=",".join(default.baselines))
+    parser.add_argument(
+        "--budgets",
+        default=",".join(map(str, default.budgets)),
+        help="comma-separated per-engine evaluation budgets at which the baselines are read",
+    )
+    parser.add_argument(
+        "--baselines",
+        default=",".join(default.baselines),
+        help=f"comma-separated per-engine optimisers, of {', '.join(BASELINES)}",
+    )
     parser.add_argument(
         "--baseline-seeds",
         type=int,

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._help import HelpFormatter
+
 from .comparison import BEST_KNOWN_PATH, DEFAULT_ENV, _single_step_env, _version, read_best_known
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
@@ -525,6 +527,7 @@ def verify(settings: VerifyBestKnown) -> tuple[bool, str]:
 
 def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestKnown:
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="experiments/best_known.py",
         description="Long multi-start IPOP-CMA-ES searches for the best known value of every "
         "problem (default), of --problem NAME or of --env ENV_ID; resumable.",
@@ -539,8 +542,8 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         "--problem",
         action="append",
         default=[],
-        help="a registered problem (repeatable); see `python -m mount_env problems` or "
-        "mount_env.problems.available(). Default without --env: every problem but 'paper'",
+        help="a registered problem (repeatable); print(mount_env.problems.available()) lists "
+        "them. Default without --env: every problem but 'paper'",
     )
     parser.add_argument(
         "--budget",

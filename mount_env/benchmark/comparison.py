@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._help import HelpFormatter
+
 from . import provenance
 from .jobs import (
     DEFAULT_CONNECT_TIMEOUT_S,
@@ -1185,6 +1187,7 @@ def parse_args(
     """The checked settings: a :class:`SuiteSettings` unless ``--env`` or ``--problem`` names
     one target (then a :class:`ComparisonSettings`)."""
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="experiments/compare.py",
         description="Benchmark every optimiser on every problem of the suite (or on one "
         "environment or problem) and write tables and plots.",
@@ -1193,10 +1196,9 @@ def parse_args(
         "--optimizers",
         metavar="LIST",
         help="comma-separated configurations, each NAME or NAME(option=value, ...), e.g. "
-        '"aca,aca(p_m=0.02),cmaes" (default: every registered optimiser with its defaults; on '
-        "problems, the non-RL ones, plus "
-        + ", ".join(SUITE_EXTRA_CONFIGURATIONS)
-        + " in the suite)",
+        '"aca,aca(p_m=0.02),cmaes" (default: every usable registered optimiser with its '
+        "defaults, the RL ones included, which train on the problem as a one-step environment; "
+        "plus " + ", ".join(SUITE_EXTRA_CONFIGURATIONS) + " in the suite)",
     )
     parser.add_argument(
         "--budget",

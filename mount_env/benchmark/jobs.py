@@ -1003,7 +1003,8 @@ def execute(
                 total=len(pending),
                 desc=description,
                 file=sys.stderr,
-                disable=not progress or not pending,
+                # None: tqdm's own convention, off when stderr is not a terminal (a log file)
+                disable=None if progress and pending else True,
             ) as bar,
         ):
 
@@ -1255,7 +1256,11 @@ def add_execution_arguments(parser: argparse.ArgumentParser) -> None:
         f"failed, the other jobs run on; default {DEFAULT_JOB_TIMEOUT_S:g})",
     )
     parser.add_argument("--fresh", action="store_true", help="discard runs.jsonl and start over")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar on stderr (there is none anyway when stderr is not a terminal)",
+    )
 
 
 def execution_of(settings: Any) -> dict[str, Any]:

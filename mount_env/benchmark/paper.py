@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._help import HelpFormatter
+
 from . import provenance
 from .comparison import BEST_KNOWN_PATH, _version, load_best_known
 from .jobs import (
@@ -626,6 +628,7 @@ def paper_markdown(
 def parse_args(argv: list[str] | None = None) -> Settings | VerifySettings:
     defaults = Settings()
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="experiments/reproduce_paper.py",
         description="Reproduce the paper's ACA experiment (Figs 6-10, Table 4) for aca and "
         "aca-sym, resumably; writes OUT/paper.md, the PNG plots and OUT/runs.jsonl.",

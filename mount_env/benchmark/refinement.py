@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from mount_env._help import HelpFormatter
+
 from ..problems import Problem
 from ._policy_experiments import (
     Recorder,
@@ -607,14 +609,24 @@ def run(settings: RefinementSettings) -> dict[str, Any]:
 def parse_args(argv: list[str] | None = None) -> RefinementSettings:
     """The settings of ``experiments/refinement.py`` (ValueError naming the flag)."""
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="experiments/refinement.py",
         description="Train PPO to refine a random start design in K steps and compare it with "
         "CMA-ES and Powell started from the same designs.",
     )
     default = RefinementSettings()
-    parser.add_argument("--problem", default=default.problem)
+    parser.add_argument(
+        "--problem",
+        default=default.problem,
+        help="the registered problem whose designs are refined (EngineMountRefine-v0 on it)",
+    )
     parser.add_argument("--steps", type=int, default=default.steps, help="K, steps per episode")
-    parser.add_argument("--max-step", type=float, default=default.max_step)
+    parser.add_argument(
+        "--max-step",
+        type=float,
+        default=default.max_step,
+        help="the largest move per normalised variable and step, in (0, 2]",
+    )
     add_training_flags(parser, default, "ppo=800000")
     parser.add_argument(
         "--test-starts",
@@ -627,9 +639,24 @@ def parse_args(argv: list[str] | None = None) -> RefinementSettings:
         default=",".join(map(str, default.budget_multiples)),
         help="baseline budgets as multiples of K",
     )
-    parser.add_argument("--baselines", default=",".join(default.baselines))
-    parser.add_argument("--baseline-seeds", type=int, default=len(default.baseline_seeds))
-    parser.add_argument("--cmaes-sigma0", type=float, default=default.cmaes_sigma0)
+    parser.add_argument(
+        "--baselines",
+        default=",".join(default.baselines),
+        help=f"comma-separated optimisers started at each start design, of {', '.join(BASELINES)}",
+    )
+    parser.add_argument(
+        "--baseline-seeds",
+        type=int,
+        default=len(default.baseline_seeds),
+        help="seeds 0 … N-1 per baseline and start (Powell, deterministic, runs once)",
+    )
+    parser.add_argument(
+        "--cmaes-sigma0",
+        type=float,
+        default=default.cmaes_sigma0,
+        help="CMA-ES's initial step on the normalised box, in (0, 2]: a local search about the "
+        "start design",
+    )
     add_output_flags(parser, default)
     args = parser.parse_args(argv)
     if args.test_starts < 1:
