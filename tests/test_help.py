@@ -18,9 +18,7 @@ import pytest
 from mount_env import __main__ as cli
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = sorted(
-    [*(ROOT / "experiments").glob("*.py"), *(ROOT / "benchmarks").glob("bench_*.py")]
-)
+SCRIPTS = sorted([*(ROOT / "experiments").glob("*.py"), *(ROOT / "benchmarks").glob("bench_*.py")])
 """Every script a user runs; ``python -m mount_env`` is checked beside them."""
 
 

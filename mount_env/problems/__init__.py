@@ -41,6 +41,7 @@ from .registry import (
     register,
 )
 from .scenarios import speed_scenarios, stiffness_tolerance_scenarios
+from .suite import car_space
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -58,6 +59,7 @@ __all__ = [
     "ProblemInfo",
     "StaticDeflection",
     "available",
+    "car_space",
     "decoupling",
     "frequency_band",
     "get",

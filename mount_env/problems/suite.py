@@ -155,9 +155,22 @@ CAR_SPEEDS = 5
 
 
 def car_space(n_cylinders: int, n_mounts: int) -> DesignSpace:
-    """The car design space: per-role position boxes, ±45° angles, leads ±180°, log stiffness.
+    """The design space of the car problems, public so that a new car problem can reuse it.
 
-    Three mounts are (timing, gearbox, rear restrictor); four add the front restrictor.
+    Per mount role a position box about the powertrain's mass centre
+    (:data:`CAR_MOUNT_BOXES_M`; three mounts are timing end, gearbox end and rear restrictor,
+    four add the front restrictor), orientations ±45°, one lead angle per cylinder (±180°,
+    periodic) and each mount's local stiffness (k_x, k_y, k_z) on a log scale within
+    :data:`CAR_STIFFNESS_BOUNDS_N_M`: 6 × mounts + cylinders + 3 × mounts variables. The boxes
+    keep the mounts in their roles, so no two designs differ by a swap of mounts.
+
+    >>> from mount_env.problems import car_space
+    >>> space = car_space(n_cylinders=4, n_mounts=3)
+    >>> space.dim, space.names[:3], space.names[-3:]
+    (31, ('x1', 'y1', 'z1'), ('k_x3', 'k_y3', 'k_z3'))
+    >>> from mount_env import problems
+    >>> problems.get("i4-car").space == space
+    True
     """
     if n_mounts not in (3, 4):
         raise ValueError(f"car_space: n_mounts must be 3 or 4, got {n_mounts!r}")
