@@ -2,8 +2,9 @@
 
 Why a module of its own: a preset is data plus provenance. Every value of every preset carries
 its source (a manufacturer's data sheet, a paper, the model's own §10 cycle) or is marked
-*assumed* with the reasoning, in :data:`PRESETS`; the README's engine table is rendered from
-those records (:func:`readme_table`) and a test keeps the two equal.
+*assumed* with the reasoning, in :data:`PRESETS`; the engine table of the manual
+(docs/engines.md) is rendered from those records (:func:`readme_table`) and a test keeps the two
+equal.
 
 Conventions shared by the car presets (all *assumed* where no source is named):
 
@@ -588,7 +589,7 @@ SPEED_RANGES_RAD_S: Mapping[str, tuple[float, float]] = MappingProxyType(
 
 
 # ---------------------------------------------------------------------------------------------
-# README table
+# The manual's table (docs/engines.md)
 # ---------------------------------------------------------------------------------------------
 
 _KEY = re.compile(r"\[([a-z0-9.\-]+)\]")
@@ -618,7 +619,7 @@ def _rpm(rad_s: float) -> str:
 
 
 def readme_table() -> str:
-    """The README's preset table and its numbered sources, rendered from :data:`PRESETS`."""
+    """The preset table of docs/engines.md and its numbered sources, from :data:`PRESETS`."""
     head = (
         "| preset | cylinders | layout | bore × stroke (mm) | mass (kg) | speed (rpm): idle – "
         "high, reference | mounts (k_x, k_y, k_z) kN/m |\n"

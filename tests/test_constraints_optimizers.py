@@ -444,10 +444,10 @@ def test_a_design_env_with_constrained_batch_reports_the_best_feasible_design():
     assert np.allclose(design, [20.0, 15.0, 15.0], atol=0.05)
 
 
-def test_the_readme_table_shows_who_handles_constraints():
+def test_the_manual_table_shows_who_handles_constraints():
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "optimizers.md").read_text()
     for name, info in optimizers.available().usable().items():
         if name == "hill-climb":  # the example plugin, when it happens to be installed
             continue

@@ -18,11 +18,11 @@ import runpy
 import shlex
 import subprocess
 import sys
-import tomllib
 from functools import cache
 from pathlib import Path
 
 import pytest
+import tomllib
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,7 +98,7 @@ def test_a_link_to_a_missing_repository_file_fails_the_build(tmp_path):
     assert hooks._outside("problems.md", "https://example.org/x") is None
 
     class Page:
-        class file:  # noqa: N801 (what MkDocs passes: page.file.src_uri)
+        class file:  # what MkDocs passes: page.file.src_uri
             src_uri = "problems.md"
 
     with pytest.raises(AssertionError):
@@ -110,7 +110,7 @@ def test_a_link_to_a_missing_repository_file_fails_the_build(tmp_path):
     assert shown == "![ecdf](results/suite/ecdf.png)"
 
 
-class _no_warnings:  # noqa: N801
+class _no_warnings:
     def __init__(self, logger):
         self.logger, self.seen = logger, []
 
@@ -202,10 +202,8 @@ def _commands() -> list[tuple[str, str]]:
                 command = line.split(" #", 1)[0].strip().rstrip("&").strip()
                 if command and not command.startswith("#"):
                     found.append((path.name, command))
-        spans = re.findall(
-            r"`((?:\.venv/bin/)?python (?:-m mount_env|experiments/[^\s`]+|benchmarks/[^\s`]+) [^`]+)`",
-            text,
-        )
+        script = r"(?:-m mount_env|experiments/[^\s`]+|benchmarks/[^\s`]+)"
+        spans = re.findall(rf"`((?:\.venv/bin/)?python {script} [^`]+)`", text)
         found += [(path.name, span.replace("\n", " ")) for span in spans]
     return found
 

@@ -68,13 +68,16 @@ def test_the_lock_pins_every_declared_dependency_exactly_and_within_its_range():
 
 def test_torch_is_pinned_to_the_public_version_of_the_cpu_build():
     """A ``+cpu`` label in the lock would not match the CPU index's wheel name on every pip;
-    the public version does, and the README and Makefile install that same version."""
+    the public version does, and the README, the manual and the Makefile install that same
+    version."""
     locked = pins(LOCK.read_text(encoding="utf-8"))
     torch = pinned_version(locked["torch"])
     assert torch.local is None, "torch is pinned without its local label"
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    readme = "\n".join(
+        p.read_text(encoding="utf-8") for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+    )
     quoted = set(re.findall(r"torch==([0-9][0-9A-Za-z.+]*[0-9A-Za-z])", readme))
-    assert quoted == {str(torch)}, f"README quotes torch {quoted}, the lock {torch}"
+    assert quoted == {str(torch)}, f"README and docs/ quote torch {quoted}, the lock {torch}"
     try:
         installed = Version(version("torch"))
     except PackageNotFoundError:

@@ -1,4 +1,4 @@
-"""The engine presets: read-only, valid, physically plausible, documented, and in the README."""
+"""The engine presets: read-only, valid, physically plausible, and documented in the manual."""
 
 from __future__ import annotations
 
@@ -164,19 +164,19 @@ def test_speed_range_holds_the_reference_speed(name):
         assert 50.0 < low < 110.0 and 550.0 < high < 800.0  # 500–1000 rpm idle, 5000+ rpm high
 
 
-def test_readme_engine_table_is_the_rendered_one():
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+def test_the_manual_engine_table_is_the_rendered_one():
+    readme = (ROOT / "docs" / "engines.md").read_text(encoding="utf-8")
     found = re.search(r"<!-- engines-table -->\n(.*?)<!-- /engines-table -->", readme, re.S)
-    assert found, "README.md needs the engines table between <!-- engines-table --> markers"
+    assert found, "docs/engines.md needs the engines table between <!-- engines-table --> markers"
     assert found.group(1) == readme_table()
     for name in NAMES:
         assert f"| `{name}` |" in found.group(1)
 
 
-def test_readme_shows_the_committed_engine_plots():
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+def test_the_manual_shows_the_committed_engine_plots():
+    readme = (ROOT / "docs" / "engines.md").read_text(encoding="utf-8")
     for picture in ("results/engines/i4-car-pressure.png", "results/engines/i4-car-spectrum.png"):
-        assert f"]({picture})" in readme
+        assert f"](../{picture})" in readme
         assert (ROOT / picture).stat().st_size > 10_000
 
 

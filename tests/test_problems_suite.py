@@ -192,10 +192,10 @@ def test_the_best_known_is_feasible_rigid_and_mostly_off_its_bounds(name):
     assert at_bound.sum() <= (~periodic).sum() / 3
 
 
-def test_the_readme_documents_every_car_problem():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert "## Problems" in text
-    section = text.split("## Problems", 1)[1].split("\n## ", 1)[0]
+def test_the_manual_documents_every_car_problem():
+    text = (ROOT / "docs" / "problems.md").read_text(encoding="utf-8")
+    assert "## The six problems" in text
+    section = text.split("## The six problems", 1)[1].split("\n## ", 1)[0]
     for name in ("paper", "paper-admissible", *CAR_PROBLEMS):
         assert f"`{name}`" in section, name
     for word in ("random-design median", "feasible share", "best known", "at bounds"):

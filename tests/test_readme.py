@@ -1,4 +1,8 @@
-"""The README's examples run as written, and its optimiser table matches the registry."""
+"""The README's examples run as written; the optimiser table of the manual matches the registry.
+
+The README is the front page (issue 22); its longer examples moved to docs/, whose every block
+tests/test_docs.py runs.
+"""
 
 import re
 import subprocess
@@ -11,6 +15,7 @@ import optimizers
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+OPTIMISERS_PAGE = (ROOT / "docs" / "optimizers.md").read_text(encoding="utf-8")
 
 
 def python_blocks() -> list[str]:
@@ -20,28 +25,24 @@ def python_blocks() -> list[str]:
 @pytest.mark.timeout(300)
 def test_every_python_example_in_the_readme_runs():
     blocks = python_blocks()
-    assert len(blocks) >= 6
-    # The SB3 example trains for 20k steps; the same code with fewer steps keeps this test short.
-    script = "\n\n".join(
-        re.sub(r"total_timesteps=[\d_]+", "total_timesteps=256", block) for block in blocks
-    )
+    assert len(blocks) >= 2
     result = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=280
+        [sys.executable, "-c", "\n\n".join(blocks)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=280,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "PPO design: D =" in result.stdout
+    assert "free rotations: 0" in result.stdout
 
 
-def test_the_sb3_example_is_ten_lines():
-    sb3 = next(block for block in python_blocks() if "stable_baselines3" in block)
-    assert len([line for line in sb3.splitlines() if line.strip()]) <= 12
-
-
-def test_readme_optimiser_table_matches_the_registry():
+def test_the_manual_optimiser_table_matches_the_registry():
+    page = OPTIMISERS_PAGE
     for name, info in optimizers.available().items():
         if name == "hill-climb":  # the example plugin, when it happens to be installed
             continue
-        assert f"| `{name}`" in README and info.description in README and info.kind in README
+        assert f"| `{name}`" in page and info.description in page and info.kind in page
 
 
 def test_quickstart_is_exactly_the_two_make_commands():
@@ -60,11 +61,6 @@ def _run_block(containing: str) -> list[str]:
     return result.stdout.strip().splitlines()
 
 
-def test_the_rk45_example_shows_the_promised_agreement_to_1e_6():
-    gap = float(_run_block("simulate_rk45(")[-1])  # its last line is RK45's D over the harmonic D
-    assert abs(gap) < 1e-6
-
-
 def test_the_first_environment_example_steps_a_paper_design_and_shows_free_modes():
     block = next(
         block for block in python_blocks() if 'gym.make("mount_env/EngineMount-v0"' in block
@@ -76,9 +72,26 @@ def test_the_first_environment_example_steps_a_paper_design_and_shows_free_modes
     assert -100.0 < reward < -90.0  # a Table 4 design: D of about 93 µm
 
 
+def test_the_quickstart_says_what_make_installs_and_runs():
+    """Issue 22: the README said "make compare prints" the Table 4 designs and "its dev extra";
+    the Makefile's recipes are what it must describe."""
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    extras = re.search(r'-e "\.\[([\w,-]+)\]"', makefile).group(1).split(",")
+    quickstart = README.split("## Quickstart", 1)[1].split("\n## ", 1)[0]
+    assert " and ".join(f"`{extra}`" for extra in extras) in quickstart
+    assert "--verify results/suite" in makefile.split("\ncompare:", 1)[1].split("\n\n", 1)[0]
+    for path in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
+        text = re.sub(r"\s+", " ", path.read_text(encoding="utf-8"))
+        assert "make compare` prints" not in text, path.name
+
+
 def test_the_model_is_cited_from_the_repository_not_an_outside_file():
     """A clone holds docs/model.md; every "§n" reference must point there (issue 10, item 22)."""
-    sources = [ROOT / "README.md", *(ROOT / "mount_env").rglob("*.py")]
+    sources = [
+        ROOT / "README.md",
+        *(ROOT / "docs").glob("*.md"),
+        *(ROOT / "mount_env").rglob("*.py"),
+    ]
     sources += [*(ROOT / "optimizers").rglob("*.py"), *(ROOT / "experiments").rglob("*.py")]
     outside = [str(p.relative_to(ROOT)) for p in sources if "MODEL.md" in p.read_text("utf-8")]
     assert not outside, f"these cite MODEL.md, which a clone does not contain: {outside}"

@@ -2,7 +2,7 @@
 
 The file checks run without rl-zoo3: every entry names a registered id, every key is rl-zoo3's
 own or an argument of the SB3 constructor, and the entries build a model. The training runs
-(the README's command as a subprocess) skip when rl-zoo3 is absent.
+(the manual's command, docs/environments.md, as a subprocess) skip when rl-zoo3 is absent.
 """
 
 from __future__ import annotations
@@ -139,8 +139,9 @@ def test_each_entry_builds_its_environment_and_sb3_model(algo, env_id):
 
 
 def _readme_command() -> list[str]:
-    """The README's rl-zoo3 command (continuation lines joined), ``python`` as this interpreter."""
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    """The manual's rl-zoo3 command (continuation lines joined), ``python`` as this
+    interpreter."""
+    readme = (ROOT / "docs" / "environments.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```(?:sh|bash)\n(.*?)```", readme, flags=re.DOTALL)
     block = next(b for b in blocks if "rl_zoo3.train" in b).replace("\\\n", " ")
     line = next(line for line in block.splitlines() if "rl_zoo3.train" in line)
@@ -161,7 +162,7 @@ def test_the_readme_shows_the_ppo_command_with_the_shipped_file():
     assert conf == "mount_env.hyperparams.ppo"
     assert command[command.index("--env") + 1] == "mount_env/EngineMount-v0"
     assert command[command.index("--gym-packages") + 1] == "mount_env"
-    # rl-zoo3 logs to ./logs unless -f says otherwise: the README sends it to git-ignored out/
+    # rl-zoo3 logs to ./logs unless -f says otherwise: the manual sends it to git-ignored out/
     assert Path(command[command.index("-f") + 1]).parts[0] == "out"
 
 
@@ -184,7 +185,7 @@ def test_the_readme_command_trains_and_saves_a_model(tmp_path):
 
 
 @needs_zoo
-@pytest.mark.slow  # a second rl-zoo3 training run; the README's PPO command stays in make test
+@pytest.mark.slow  # a second rl-zoo3 training run; the manual's PPO command stays in make test
 @pytest.mark.timeout(320)
 def test_sac_from_the_yaml_path_on_a_problem_given_on_the_command_line(tmp_path):
     args = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac"]

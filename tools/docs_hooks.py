@@ -52,7 +52,8 @@ def on_page_markdown(markdown: str, page, config, files: Files) -> str:
             log.warning("%s links to %s, which is not in the repository", page_uri, target)
             return match.group(0)
         if target.endswith(PICTURES):
-            return f"{bang}[{text}]({posixpath.relpath(target, posixpath.dirname(page_uri) or '.')})"
+            here = posixpath.dirname(page_uri) or "."
+            return f"{bang}[{text}]({posixpath.relpath(target, here)})"
         return text if "`" in text or target in text else f"{text} (`{target}`)"
 
     return LINK.sub(rewrite, markdown)

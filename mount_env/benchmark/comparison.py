@@ -91,7 +91,7 @@ DEFAULT_BUDGET = 2000
 DEFAULT_BUDGET_PER_DIM = 20
 """Evaluations per run of the suite, per dimension of the problem (COCO's convention): 440 on
 the 22-variable paper problems, 840 on ``v6-60``. Chosen so that ``make compare`` (every
-optimiser, seeds 0–4) finishes within 15 minutes on a 2-core machine (README "Results"): optuna's
+optimiser, seeds 0–4) finishes within 15 minutes on a 2-core machine (docs/benchmarks.md): optuna's
 TPE costs about 0.1 s per trial after a few hundred trials, growing with its history, so its
 runs take most of the time and grow with the square of the budget."""
 SUITE_EXTRA_CONFIGURATIONS = ("cmaes(bipop=True)",)
@@ -526,7 +526,7 @@ class Budget:
 def suite_problems() -> tuple[str, ...]:
     """The suite: every registered, working problem of :mod:`mount_env.problems`.
 
-    That is the built-in problems (in the README's order) and then, by name, every other
+    That is the built-in problems (in the manual's order) and then, by name, every other
     registered one: third-party plugins of the entry-point group ``mount_env.problems`` and
     problems registered in this process. A broken plugin is skipped with a warning.
     """
@@ -677,7 +677,7 @@ PROBLEM_NOTES = {
     "i4-car-robust": "i4-car's worst case over 40 scenarios (±15 % stiffness draws): a kinked "
     "maximum of many smooth functions, eight times costlier per evaluation",
 }
-"""One line per built-in problem on what it rewards (README "Problems"; a plugin problem shows
+"""One line per built-in problem on what it rewards (docs/problems.md; a plugin problem shows
 its own description instead)."""
 
 ECDF_POINTS = 200

@@ -1,4 +1,4 @@
-"""The built-in problems (README "Problems"; docs/model.md §12)."""
+"""The built-in problems (docs/problems.md; docs/model.md §12)."""
 
 from __future__ import annotations
 
@@ -352,4 +352,4 @@ def i4_car_robust() -> Problem:
 
 
 CAR_PROBLEMS = ("i4-car", "i3-car", "v6-60", "i4-car-robust")
-"""The car problems, in README order."""
+"""The car problems, in the manual's order (docs/problems.md)."""
