@@ -339,3 +339,13 @@ def test_every_relative_link_of_the_readme_and_the_manual_exists():
                 continue
             target = (path.parent / url.split("#", 1)[0]).resolve()
             assert target.exists(), f"{path.relative_to(ROOT)} links to {url}, which is missing"
+
+
+def test_the_benchmarks_page_shows_the_committed_ranking():
+    results = ROOT / "results" / "suite" / "results.md"
+    if not results.is_file():
+        pytest.skip("results/suite has not been generated (make compare)")
+    text = results.read_text(encoding="utf-8")
+    start = text.index("| optimiser | mean rank |")
+    ranking = text[start : text.index("\n", text.index("Friedman", start))]
+    assert ranking in page("benchmarks.md"), "docs/benchmarks.md's ranking differs from results/"
