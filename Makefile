@@ -43,7 +43,7 @@ compare: $(STAMP)
 
 # The manual (docs/, mkdocs.yml) as HTML in the git-ignored out/site/; any warning fails it.
 docs: $(STAMP)
-	$(PY) -m mkdocs build --strict --site-dir out/site
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir out/site
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
