@@ -349,3 +349,18 @@ def test_the_benchmarks_page_shows_the_committed_ranking():
     start = text.index("| optimiser | mean rank |")
     ranking = text[start : text.index("\n", text.index("Friedman", start))]
     assert ranking in page("benchmarks.md"), "docs/benchmarks.md's ranking differs from results/"
+
+
+def test_car_space_is_public_and_its_example_runs():
+    """Issue 22: the car design space was only in the source; a new car problem reuses it."""
+    import doctest
+
+    from mount_env import problems
+    from mount_env.problems import car_space
+
+    assert "car_space" in problems.__all__
+    finder = doctest.DocTestFinder()
+    (test,) = finder.find(car_space, "car_space", globs={})
+    assert test.examples, "car_space's docstring has an example"
+    result = doctest.DocTestRunner().run(test)
+    assert result.failed == 0 and result.attempted >= 3
