@@ -1,7 +1,7 @@
 """Where a benchmark run goes, and what it says about the machine it ran on.
 
 A run is written to ``out/benchmarks/`` (git-ignored), so that running a benchmark never changes
-the repository; the committed reference run (``benchmarks/last_*.json``, quoted in the READMEs)
+the repository; the committed reference run (``benchmarks/last_*.json``, quoted in the manual)
 is replaced only when asked for with ``--update``. Every run records the platform and package
 versions (:mod:`mount_env.benchmark.provenance`), the UTC date and the load average at its start
 and end: absolute figures are figures of that machine at that load, ratios measured side by side
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--update",
         action="store_true",
-        help="also replace the committed reference run in benchmarks/ (quoted in the READMEs)",
+        help="also replace the committed reference run in benchmarks/ (the manual quotes it)",
     )
 
 
