@@ -86,6 +86,13 @@ def test_the_manual_builds_without_a_warning(tmp_path):
     assert "car_space" in reference and "optimize" in reference
 
 
+def test_make_docs_builds_strictly_into_a_git_ignored_folder():
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    recipe = makefile.split("\ndocs:", 1)[1].split("\n\n", 1)[0]
+    assert "mkdocs build --strict --site-dir out/site" in recipe
+    assert "out/" in (ROOT / ".gitignore").read_text(encoding="utf-8").splitlines()
+
+
 def test_a_link_to_a_missing_repository_file_fails_the_build(tmp_path):
     """The hook turns a dead link out of docs/ into a warning, which --strict refuses."""
     spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "tools" / "docs_hooks.py")
