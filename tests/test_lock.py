@@ -68,13 +68,16 @@ def test_the_lock_pins_every_declared_dependency_exactly_and_within_its_range():
 
 def test_torch_is_pinned_to_the_public_version_of_the_cpu_build():
     """A ``+cpu`` label in the lock would not match the CPU index's wheel name on every pip;
-    the public version does, and the README and Makefile install that same version."""
+    the public version does, and the README, the manual and the Makefile install that same
+    version."""
     locked = pins(LOCK.read_text(encoding="utf-8"))
     torch = pinned_version(locked["torch"])
     assert torch.local is None, "torch is pinned without its local label"
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    readme = "\n".join(
+        p.read_text(encoding="utf-8") for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+    )
     quoted = set(re.findall(r"torch==([0-9][0-9A-Za-z.+]*[0-9A-Za-z])", readme))
-    assert quoted == {str(torch)}, f"README quotes torch {quoted}, the lock {torch}"
+    assert quoted == {str(torch)}, f"README and docs/ quote torch {quoted}, the lock {torch}"
     try:
         installed = Version(version("torch"))
     except PackageNotFoundError:
@@ -104,3 +107,18 @@ def test_anything_but_an_exact_pin_is_refused(line):
     with pytest.raises(AssertionError):
         for req in pins(line).values():
             pinned_version(req)
+
+
+def test_the_makefile_says_what_its_torch_line_installs():
+    """Issue 22: the comment promised "the CPU build of torch" for a plain ``pip install
+    torch==X``, which gives a CUDA build from PyPI on Linux. The recipe installs the lock's pin;
+    the comment may promise the CPU build only where the recipe asks for the CPU index."""
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    recipe = makefile.split("$(STAMP):", 1)[1].split("\n\n", 1)[0]
+    line = next(s for s in recipe.splitlines() if "torch==" in s)
+    assert "grep -i '^torch==' requirements.lock" in line, "torch's version is the lock's"
+    comment = " ".join(s.lstrip("# ") for s in makefile.splitlines() if s.startswith("#"))
+    comment = comment.split("PYTHON ?=", 1)[0]
+    if "download.pytorch.org/whl/cpu" not in line:
+        assert not re.search(r"install the CPU build of torch", comment), comment
+    assert "requirements.lock" in comment.split("torch", 1)[1][:80]
