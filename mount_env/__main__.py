@@ -1,4 +1,5 @@
-"""Command line: ``python -m mount_env evaluate DESIGN [--engine NAME] [--mounts N]``.
+"""Command line: ``python -m mount_env evaluate DESIGN [--engine NAME] [--mounts N]`` and
+``python -m mount_env sensitivity --problem NAME [--design best|FILE] [--plot PNG]``.
 
 DESIGN is a preset name (``paper-run-1`` … ``paper-run-5``, for the paper layout), a JSON file (a
 list of the design space's numbers, 22 for the paper, or an object mapping the design-space names
@@ -227,11 +228,33 @@ def program_name(argv0: str | None = None) -> str:
     return "mount-env" if name in ("mount-env", "mount-env.exe") else "python -m mount_env"
 
 
+def _sensitivity(args: argparse.Namespace) -> None:
+    from .problems import get, names
+    from .problems import sensitivity as sens
+
+    if args.problem not in names():
+        raise ValueError(f"--problem {args.problem!r} is unknown; allowed: {', '.join(names())}")
+    if args.top < 1:
+        raise ValueError(f"--top must be an integer >= 1, got {args.top}")
+    problem = get(args.problem)
+    if args.design == "best":
+        if problem.best_known is None:
+            raise ValueError(f"problem {args.problem!r} has no best-known design; give --design")
+        design = np.array(problem.best_known.design)
+    else:
+        design = load_design(args.design, problem.space)
+    report = sens.sensitivity(problem, design)
+    print(sens.table(report, top=args.top), end="")
+    if args.plot is not None:
+        sens.plot(report, args.plot, top=max(args.top, 12))
+        print(f"plot: {args.plot}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         formatter_class=HelpFormatter,
         prog=program_name(),
-        description=__doc__.split("\n")[0].replace("python -m mount_env", program_name()),
+        description="Evaluate one design, or show what moves a problem's value and constraints.",
     )
     commands = parser.add_subparsers(dest="command", required=True)
     evaluate_parser = commands.add_parser(
@@ -256,6 +279,31 @@ def main(argv: list[str] | None = None) -> int:
         help="number of mounts of the design space: 3 or 4",
     )
     evaluate_parser.set_defaults(run=_evaluate)
+    sensitivity_parser = commands.add_parser(
+        "sensitivity",
+        help="which variables move a problem's value and each active constraint most, per mm, "
+        "per degree or per 10 %% of stiffness (exact gradients)",
+        description="Print which variables move a problem's value and each active constraint "
+        "most, first order, per mm of a position, per degree of an angle and per 10 % of a "
+        "stiffness (mount_env/problems/sensitivity.py).",
+        formatter_class=HelpFormatter,
+    )
+    sensitivity_parser.add_argument(
+        "--problem", required=True, help="a registered problem (mount_env.problems.names())"
+    )
+    sensitivity_parser.add_argument(
+        "--design",
+        default="best",
+        help="'best' (the problem's best-known design) or a .json/.csv design file of the "
+        "problem's space",
+    )
+    sensitivity_parser.add_argument(
+        "--top", type=int, default=8, help="effects listed per quantity"
+    )
+    sensitivity_parser.add_argument(
+        "--plot", metavar="PNG", default=None, help="also draw the effects into this PNG file"
+    )
+    sensitivity_parser.set_defaults(run=_sensitivity)
     args = parser.parse_args(argv)
     try:
         args.run(args)
