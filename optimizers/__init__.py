@@ -5,7 +5,7 @@
 >>> result.evaluations
 200
 
-Built-ins: ``aca``, ``aca-sym``, ``cmaes``, ``de``, ``random``, ``ppo``, ``sac``
+Built-ins: ``aca``, ``aca-sym``, ``cmaes``, ``de``, ``random``, ``slsqp``, ``ppo``, ``sac``
 (see :func:`available`). Third parties register through the entry-point group
 ``mount_env.optimizers`` or the :func:`register` decorator; a plugin that fails to load is
 listed as broken and affects only itself.
@@ -18,13 +18,15 @@ the penalised value, and every result reports the best feasible design too.
 from __future__ import annotations
 
 # Importing the built-in plugins registers them.
-from . import aca, cmaes, de, random_search, rl  # noqa: F401
+from . import aca, cmaes, de, gradient, random_search, rl  # noqa: F401
 from .base import (
+    GRADIENT_COST,
     KINDS,
     AskTellOptimizer,
     BudgetedObjective,
     BudgetExhausted,
     ConstrainedValues,
+    GradientValues,
     Optimizer,
     Option,
     RunResult,
@@ -42,12 +44,14 @@ from .runner import check_design_env, is_design_env, minimize, run
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "GRADIENT_COST",
     "KINDS",
     "AskTellOptimizer",
     "BudgetExhausted",
     "BudgetedObjective",
     "Catalogue",
     "ConstrainedValues",
+    "GradientValues",
     "Optimizer",
     "OptimizerInfo",
     "Option",

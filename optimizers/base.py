@@ -33,18 +33,27 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 __all__ = [
+    "GRADIENT_COST",
     "KINDS",
     "AskTellOptimizer",
     "BudgetExhausted",
     "BudgetedObjective",
     "ConstrainedValues",
+    "GradientValues",
     "Optimizer",
     "Option",
     "RunResult",
 ]
 
-#: The kinds an optimiser may declare: population (batched ask/tell), sequential, rl.
-KINDS = ("population", "sequential", "rl")
+#: The kinds an optimiser may declare: population (batched ask/tell), sequential, rl, and
+#: gradient (needs :meth:`BudgetedObjective.value_and_gradient`, which only an objective with a
+#: ``value_and_gradient`` method, such as a :class:`~mount_env.problems.Problem`, offers).
+KINDS = ("population", "sequential", "rl", "gradient")
+
+#: What one value-and-gradient evaluation of one design costs, in value evaluations of the budget.
+#: A provisional 4 (issue 20's target for the kernel's cost ratio); the integrator sets it to the
+#: ratio measured by benchmarks/bench_eval.py, rounded up.
+GRADIENT_COST = 4
 
 #: Points may stray this far outside [-1, 1] (round-off) before the budget wrapper rejects them.
 BOX_TOLERANCE = 1e-9
@@ -253,6 +262,31 @@ class ConstrainedValues(NamedTuple):
         return np.all(np.asarray(self.constraints) <= 0.0, axis=1)
 
 
+class GradientValues(NamedTuple):
+    """What a ``value_and_gradient`` objective returns for n designs (normalised variables).
+
+    The first three fields are those of :class:`ConstrainedValues`. A minimax objective is given
+    by its smooth pieces: ``value`` is ``pieces.max(1)``, ``pieces`` (n, P) with
+    ``pieces_jacobian`` (n, P, dim); ``constraint_pieces`` (n, C) are the smooth constraints (a
+    problem's every g of every scenario), each of ``constraints`` being the max of some of them,
+    with ``constraint_pieces_jacobian`` (n, C, dim). Jacobians may hold NaN where a derivative is
+    undefined (a repeated eigenvalue); values may not.
+    """
+
+    value: np.ndarray
+    constraints: np.ndarray
+    penalized: np.ndarray
+    pieces: np.ndarray
+    pieces_jacobian: np.ndarray
+    constraint_pieces: np.ndarray
+    constraint_pieces_jacobian: np.ndarray
+
+    @property
+    def feasible(self) -> np.ndarray:
+        """(n,) True where every constraint is <= 0."""
+        return np.all(np.asarray(self.constraints) <= 0.0, axis=1)
+
+
 def is_constrained_output(out: Any) -> bool:
     """True for a :class:`ConstrainedValues` or anything shaped like one (duck-typed)."""
     return all(hasattr(out, a) for a in ("value", "constraints", "penalized"))
@@ -292,8 +326,10 @@ class BudgetedObjective:
         budget: int,
         to_physical: Callable[[np.ndarray], np.ndarray] | None = None,
         point_dtype: Any = None,
+        gradient_fn: Callable[[np.ndarray], Any] | None = None,
     ) -> None:
         self._fn = fn
+        self._gradient_fn = gradient_fn
         self.dim = dim
         self.budget = budget
         self.to_physical = to_physical
@@ -345,6 +381,91 @@ class BudgetedObjective:
     def constrained(self, X: np.ndarray) -> ConstrainedValues:
         """The rows of X evaluated once, as value, constraints (n, m) and penalised value."""
         return self.evaluate_constrained(X, self._fn)
+
+    @property
+    def has_gradient(self) -> bool:
+        """Whether :meth:`value_and_gradient` is available (the runner gave a gradient)."""
+        return self._gradient_fn is not None
+
+    def value_and_gradient(self, X: np.ndarray) -> GradientValues:
+        """The rows of X with their pieces and jacobians (:class:`GradientValues`).
+
+        Each row costs :data:`GRADIENT_COST` evaluations of the budget and takes that many
+        consecutive entries of the record (all with its values), so that the history stays one
+        entry per evaluation counted. Rows that do not fit whole are not evaluated: the rows that
+        fit are, then :class:`BudgetExhausted` is raised.
+        """
+        if self._gradient_fn is None:
+            raise self._fail(
+                ValueError(
+                    "this objective has no value_and_gradient: the runner gives one only to "
+                    "optimisers of kind 'gradient' on an objective with a value_and_gradient "
+                    "method (a mount_env Problem)"
+                )
+            )
+        X = self._check_points(X)
+        n, cost = X.shape[0], GRADIENT_COST
+        fit = min(n, self.remaining // cost)
+        if (fit == 0 and n > 0) or self.remaining <= 0:
+            self.stopped = True
+            raise BudgetExhausted(
+                f"the budget of {self.budget} evaluations is spent ({self.remaining} left, a "
+                f"value and gradient costs {cost})"
+            )
+        rows = X[:fit]
+        try:
+            self._charge(fit * cost, check=True)
+        except RuntimeError as exc:
+            raise self._fail(exc) from None
+        out = self._gradient_fn(rows.copy())
+        checked = self._check_output(out, fit)
+        gradient = self._check_gradient(out, checked, fit)
+        repeat = np.repeat
+        self._record(
+            repeat(rows, cost, axis=0),
+            ConstrainedValues(
+                repeat(checked.value, cost),
+                repeat(checked.constraints, cost, axis=0),
+                repeat(checked.penalized, cost),
+            ),
+        )
+        if fit < n:
+            self.stopped = True
+            raise BudgetExhausted(
+                f"the budget of {self.budget} evaluations is spent "
+                f"({n - fit} of {n} points were not evaluated)"
+            )
+        return gradient
+
+    def _check_gradient(self, out: Any, checked: ConstrainedValues, n: int) -> GradientValues:
+        """The pieces and jacobians of a value_and_gradient output, checked and copied."""
+        arrays = []
+        for name in ("pieces", "constraint_pieces"):
+            try:
+                a = np.asarray(getattr(out, name), dtype=float)
+                jac = np.asarray(getattr(out, f"{name}_jacobian"), dtype=float)
+            except (AttributeError, TypeError, ValueError) as exc:
+                raise self._fail(
+                    ValueError(
+                        f"value_and_gradient must return GradientValues with numeric {name} and "
+                        f"{name}_jacobian, got {type(out).__name__}: {exc}"
+                    )
+                ) from None
+            if a.ndim != 2 or a.shape[0] != n or jac.shape != (n, a.shape[1], self.dim):
+                raise self._fail(
+                    ValueError(
+                        f"value_and_gradient: {name} must have shape ({n}, k) and "
+                        f"{name}_jacobian ({n}, k, {self.dim}); got {a.shape} and {jac.shape}"
+                    )
+                )
+            if not np.all(np.isfinite(a)):
+                raise self._fail(ValueError(f"value_and_gradient returned non-finite {name}"))
+            arrays += [a.copy(), jac.copy()]
+        if arrays[0].shape[1] == 0:
+            raise self._fail(ValueError("value_and_gradient returned no pieces (P = 0)"))
+        return GradientValues(
+            checked.value.copy(), checked.constraints.copy(), checked.penalized.copy(), *arrays
+        )
 
     def _fail(self, exc: Exception) -> Exception:
         # Kept so the runner re-raises it even if a library (scipy) wraps or swallows it.

@@ -171,7 +171,18 @@ def minimize(
     seed = _resolve_seed(seed)
     if not callable(objective):
         raise TypeError(f"objective must be callable, got {objective!r}")
-    return _execute(cls, BudgetedObjective(objective, dim, budget), seed, options)
+    gradient_fn = None
+    if cls.kind == "gradient":
+        gradient_fn = getattr(objective, "value_and_gradient", None)
+        if not callable(gradient_fn):
+            raise ValueError(
+                f"optimiser {name!r} is of kind 'gradient' and needs exact gradients: the "
+                "objective must have a value_and_gradient(X) method returning "
+                "optimizers.GradientValues (a mount_env Problem has one), got "
+                f"{type(objective).__name__}"
+            )
+    objective_ = BudgetedObjective(objective, dim, budget, gradient_fn=gradient_fn)
+    return _execute(cls, objective_, seed, options)
 
 
 def _action_dim(env: Any) -> int:
@@ -357,6 +368,12 @@ def run(
     (e.g. ``EngineMountRefine-v0``), whose result is then the best design visited.
     """
     cls = get(name)
+    if cls.kind == "gradient":
+        raise ValueError(
+            f"optimiser {name!r} is of kind 'gradient' and needs exact gradients, which an "
+            f"environment ({_env_label(env)}) does not offer; run it on the environment's "
+            "problem instead: optimizers.minimize(name, problem, problem.dim, budget)"
+        )
     dim = _action_dim(env)
     budget = _positive_int("budget", budget)
     seed = _resolve_seed(seed)

@@ -55,6 +55,7 @@ __all__ = [
     "StaticDeflection",
     "decoupling",
     "frequency_band",
+    "penalized_gradient",
     "static_deflection",
 ]
 
@@ -117,6 +118,28 @@ class Constraint:
         """g of every row of ``evaluation``, shape (N, count)."""
         raise NotImplementedError
 
+    def jacobian(self, evaluation: Evaluation) -> np.ndarray:  # pragma: no cover - abstract
+        """dg/dx of every row, shape (N, count, dim), from an evaluation made with
+        ``gradient=True`` (physical design variables; NaN where the kernel leaves it undefined).
+        """
+        raise NotImplementedError
+
+
+def _jacobians(evaluation: Evaluation, field: str) -> np.ndarray:
+    """The kernel's jacobian of one field, batched; a clear error without ``gradient=True``."""
+    jacobians = getattr(evaluation, "jacobians", None)
+    if not jacobians or field not in jacobians:
+        raise ValueError(
+            f"the evaluation has no jacobian of {field!r}: evaluate with gradient=True "
+            "(and with_frequencies=True for the modes and the statics)"
+        )
+    return np.asarray(jacobians[field], dtype=float)
+
+
+def _take_rows(jac: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """jac (N, k, dim) at entry index (N,) of its second axis: (N, dim)."""
+    return np.take_along_axis(jac, index[:, None, None], axis=1)[:, 0, :]
+
 
 @dataclass(frozen=True)
 class FrequencyBand(Constraint):
@@ -146,6 +169,12 @@ class FrequencyBand(Constraint):
         return np.column_stack(
             [(self.f_lo_hz - f[:, 0]) / self.f_lo_hz, (f[:, -1] - self.f_hi_hz) / self.f_hi_hz]
         )
+
+    def jacobian(self, evaluation: Evaluation) -> np.ndarray:
+        """−(df_1/dx)/f_lo and (df_6/dx)/f_hi; NaN where the kernel's df is (a repeated f_1 or
+        f_6, a rigid-body mode)."""
+        df = _jacobians(evaluation, "natural_frequencies_hz")
+        return np.stack([-df[:, 0, :] / self.f_lo_hz, df[:, -1, :] / self.f_hi_hz], axis=1)
 
 
 @dataclass(frozen=True)
@@ -182,6 +211,18 @@ class Decoupling(Constraint):
         rows = [DOFS.index(dof) for dof in self.dofs]
         return self.eta - energy[:, rows, :].max(axis=-1)
 
+    def jacobian(self, evaluation: Evaluation) -> np.ndarray:
+        """−dE_jr*/dx for the active mode r* = argmax_r E_jr (the first on a tie, where g has a
+        kink and this is one of its one-sided derivatives)."""
+        energy = evaluation.modal_energy
+        dE = _jacobians(evaluation, "modal_energy")  # (N, 6, 6, dim)
+        out = []
+        for dof in self.dofs:
+            j = DOFS.index(dof)
+            r = np.argmax(energy[:, j, :], axis=-1)
+            out.append(-_take_rows(dE[:, j], r))
+        return np.stack(out, axis=1)
+
 
 @dataclass(frozen=True)
 class StaticDeflection(Constraint):
@@ -203,6 +244,44 @@ class StaticDeflection(Constraint):
         worst = np.where(ok, np.max(np.where(ok[:, None], sag, 0.0), axis=-1), np.inf)
         g = np.minimum((worst - self.s_max_m) / self.s_max_m, NO_EQUILIBRIUM_G)
         return g[:, None]
+
+    def jacobian(self, evaluation: Evaluation) -> np.ndarray:
+        """(ds_i*/dx)/s_max for the largest sag i*; a ZERO row where g sits at its cap (a sag of
+        more than (1 + cap)·s_max, or no static equilibrium): the cap is flat there, and near a
+        design without equilibrium the sag grows without bound, so g stays at the cap around it.
+        """
+        sag = evaluation.static_deflection_m
+        ds = _jacobians(evaluation, "static_deflection_m")  # (N, n_mounts, dim)
+        ok = evaluation.static_equilibrium & np.all(np.isfinite(sag), axis=-1)
+        i = np.argmax(np.where(ok[:, None], sag, 0.0), axis=-1)
+        capped = ~ok | (self.values(evaluation)[:, 0] >= NO_EQUILIBRIUM_G)
+        row = _take_rows(np.where(ok[:, None, None], ds, 0.0), i) / self.s_max_m
+        return np.where(capped[:, None], 0.0, row)[:, None, :]
+
+
+_PIECES_FIELD = {"peak_m": "mount_peaks_m", "peak_force_n": "mount_force_peaks_n"}
+"""The objective's field → the per-mount field whose max over the mounts it is."""
+
+
+def penalized_gradient(out: Any, n_scenarios: int, weight: float) -> np.ndarray:
+    """The gradient (B, dim) of value + weight·Σ_j max(0, max_s g_sj) from a GradientValues
+    whose constraint pieces are ordered ``s * m + j`` (see :meth:`Problem.penalized_and_gradient`).
+    """
+    pieces_jac = np.asarray(out.pieces_jacobian, dtype=float)
+    n = pieces_jac.shape[0]
+    grad = _take_rows(pieces_jac, np.argmax(np.asarray(out.pieces), axis=1))
+    g = np.asarray(out.constraint_pieces, dtype=float)
+    if g.shape[1] == 0:
+        return grad
+    m = g.shape[1] // n_scenarios
+    g = g.reshape(n, n_scenarios, m)
+    g_jac = np.asarray(out.constraint_pieces_jacobian, dtype=float).reshape(n, n_scenarios, m, -1)
+    worst = np.argmax(g, axis=1)  # (n, m): the worst scenario of each constraint
+    active = np.take_along_axis(g, worst[:, None, :], axis=1)[:, 0, :] > 0.0
+    for j in range(m):
+        rows = _take_rows(g_jac[:, :, j, :], worst[:, j])
+        grad = grad + np.where(active[:, j, None], weight * rows, 0.0)
+    return grad
 
 
 def frequency_band(f_lo_hz: float, f_hi_hz: float) -> FrequencyBand:
@@ -262,6 +341,15 @@ class ProblemEvaluation:
     per_scenario_constraints: np.ndarray
     evaluation: Evaluation
     constraint_names: tuple[str, ...] = ()
+    value_pieces: np.ndarray | None = None
+    """(B, P), P = S × n_mounts, only with ``gradient=True``: every scenario's every mount peak in
+    display units, piece ``s * n_mounts + i``; ``value_pieces.max(1)`` is ``value`` bit for bit."""
+    value_pieces_jacobian: np.ndarray | None = None
+    """(B, P, dim): d value_pieces / d physical design (NaN where the kernel leaves it
+    undefined)."""
+    constraints_jacobian: np.ndarray | None = None
+    """(B, S, m, dim): d per_scenario_constraints / d physical design (each constraint's
+    ``jacobian`` says what it does at its kinks and caps)."""
 
 
 def _check_name(name: Any) -> str:
@@ -408,14 +496,20 @@ class Problem:
         *,
         scenarios: Sequence[Sequence[EngineSpec]] | None = None,
         with_frequencies: bool | None = None,
+        gradient: bool = False,
     ) -> ProblemEvaluation:
         """Value, constraints, feasibility and penalised value of physical designs (d,) or (B, d).
 
         One batched :func:`evaluate` call over every (design, scenario) pair (row ``b * S + s``).
         ``scenarios`` may give each design its own S engines instead of the problem's (the
         randomized environments draw them); ``with_frequencies`` (default: only when there are
-        constraints) also computes the modes, which the environments report.
+        constraints) also computes the modes, which the environments report. ``gradient=True``
+        also fills ``value_pieces`` and the jacobians (physical variables) from the kernel's
+        exact derivatives, in the same call; without it nothing else changes.
         """
+        if not isinstance(gradient, bool | np.bool_):
+            raise ValueError(f"gradient must be True or False, got {gradient!r}")
+        gradient = bool(gradient)
         try:
             shape = np.shape(designs)
         except ValueError:  # ragged: check_designs below says so
@@ -445,6 +539,8 @@ class Problem:
             if engine and all(e is engine[0] for e in engine):
                 engine = engine[0]  # one shared engine: the same call as without scenarios
         info = self.objective_info
+        # the flag goes to the kernel only when asked for: a value call is the very call of before
+        extra = {"gradient": True} if gradient else {}
         ev = evaluate(
             rows,
             engine,
@@ -452,6 +548,7 @@ class Problem:
             with_frequencies=bool(self.constraints) or bool(with_frequencies),
             with_forces=info.needs_forces,
             backend=backend,
+            **extra,
         )
         per_value = (np.asarray(getattr(ev, info.field)) * info.scale).reshape(n, s)
         if m:
@@ -461,6 +558,7 @@ class Problem:
             per_g = np.zeros((n, s, 0))
         value = per_value.max(axis=1)
         g_worst = per_g.max(axis=1)
+        pieces = self._gradient_fields(ev, n, s) if gradient else {}
         return ProblemEvaluation(
             value=value,
             constraints=g_worst,
@@ -470,6 +568,83 @@ class Problem:
             per_scenario_constraints=per_g,
             evaluation=ev,
             constraint_names=self.constraint_names,
+            **pieces,
+        )
+
+    def _gradient_fields(self, ev: Evaluation, n: int, s: int) -> dict[str, np.ndarray]:
+        """value_pieces and the jacobians of a ``gradient=True`` evaluation of n designs × s."""
+        info, dim, m = self.objective_info, self.dim, self.n_constraints
+        field = _PIECES_FIELD[info.field]
+        peaks = np.asarray(getattr(ev, field), dtype=float)
+        n_mounts = peaks.shape[-1] if peaks.ndim == 2 else self.space.n_mounts
+        # × scale commutes with the max (rounding is monotone), so the pieces' max is the value
+        pieces = (peaks * info.scale).reshape(n, s * n_mounts)
+        if n == 0:
+            return {
+                "value_pieces": pieces,
+                "value_pieces_jacobian": np.zeros((0, s * n_mounts, dim)),
+                "constraints_jacobian": np.zeros((0, s, m, dim)),
+            }
+        jac = _jacobians(ev, field).reshape(n * s, n_mounts, dim) * info.scale
+        if m:
+            g_jac = np.concatenate([c.jacobian(ev) for c in self.constraints], axis=1)
+        else:
+            g_jac = np.zeros((n * s, 0, dim))
+        return {
+            "value_pieces": pieces,
+            "value_pieces_jacobian": jac.reshape(n, s * n_mounts, dim),
+            "constraints_jacobian": g_jac.reshape(n, s, m, dim),
+        }
+
+    def value_and_gradient(self, X: np.ndarray) -> Any:
+        """Normalised designs (B, dim) → :class:`optimizers.GradientValues`, for gradient methods.
+
+        Values as ``problem(X)`` gives them, plus the pieces (B, P) whose max is the value, every
+        scenario's every constraint (B, S·m; piece ``s * m + j``) and their jacobians with
+        respect to the NORMALISED variables: the physical jacobians times d(physical)/dX, the
+        box's half-widths (× k for the stiffness variables, which map on log k).
+        """
+        from optimizers import GradientValues
+
+        name = f"problem {self.name!r}: normalised designs X"
+        X = np.atleast_2d(check_designs(X, self.dim, name=name))
+        V = self.space.to_physical(X)
+        r = self.evaluate(V, gradient=True)
+        dv = self._physical_derivative(V)  # (B, dim)
+        n, s, m = X.shape[0], len(self.scenarios), self.n_constraints
+        assert r.value_pieces_jacobian is not None and r.constraints_jacobian is not None
+        return GradientValues(
+            value=r.value,
+            constraints=r.constraints,
+            penalized=r.penalized,
+            pieces=r.value_pieces,
+            pieces_jacobian=r.value_pieces_jacobian * dv[:, None, :],
+            constraint_pieces=r.per_scenario_constraints.reshape(n, s * m),
+            constraint_pieces_jacobian=(r.constraints_jacobian * dv[:, None, None, :]).reshape(
+                n, s * m, self.dim
+            ),
+        )
+
+    def _physical_derivative(self, V: np.ndarray) -> np.ndarray:
+        """d(space.to_physical)/dX at physical designs V (B, dim): the map is diagonal."""
+        lo, hi = self.space.lower_array, self.space.upper_array
+        log = self.space.log_scale
+        half = (hi - lo) / 2.0
+        if np.any(log):
+            half[log] = (np.log(hi[log]) - np.log(lo[log])) / 2.0
+        return np.where(log, V * half, half)
+
+    def penalized_and_gradient(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The penalised value (B,) of normalised designs and its gradient (B, dim) in X.
+
+        penalized = value + weight·scale·Σ_j max(0, max_s g_sj) is piecewise smooth: its gradient
+        is that of the active piece (the largest mount peak) plus weight·scale times that of the
+        worst scenario's g_j for every violated j (g_j = 0 counts as not violated: the one-sided
+        derivative from the feasible side). Ties take the first piece or scenario.
+        """
+        out = self.value_and_gradient(X)
+        return out.penalized, penalized_gradient(
+            out, len(self.scenarios), self.penalty_weight * float(self.penalty_scale or 0.0)
         )
 
     def penalize(self, value: np.ndarray, constraints: np.ndarray) -> np.ndarray:
