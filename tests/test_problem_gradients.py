@@ -33,7 +33,7 @@ FIELDS = (
 )
 
 
-def _difference_evaluate(rows, engine, *, gradient=False, space=None, **kw):  # noqa: ANN001, ANN202
+def _difference_evaluate(rows, engine, *, gradient=False, space=None, **kw):
     """evaluate() with central-difference jacobians (steps 1e-6 of each variable's range)."""
     if not gradient:
         return kernel_evaluate(rows, engine, space=space, **kw)
@@ -72,7 +72,7 @@ def exact(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
 NAMES = ("paper", "paper-admissible", "i3-car", "v6-60")
 
 
-def _differences(f, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+def _differences(f, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forward, backward and central differences of f (array-valued) at x, per variable."""
     f0 = f(x)
     fwd, bwd = [], []
