@@ -11,63 +11,14 @@ rule through ``space.to_physical`` and the penalty's pieces.
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
 import types
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from gradient_shim import exact  # noqa: F401  (a fixture)
 
 import mount_env.problems.core as core
 from mount_env import problems
-from mount_env.response import evaluate as kernel_evaluate
-
-KERNEL_HAS_GRADIENT = "gradient" in inspect.signature(kernel_evaluate).parameters
-FIELDS = (
-    "mount_peaks_m",
-    "mount_force_peaks_n",
-    "natural_frequencies_hz",
-    "modal_energy",
-    "static_deflection_m",
-)
-
-
-def _difference_evaluate(rows, engine, *, gradient=False, space=None, **kw):
-    """evaluate() with central-difference jacobians (steps 1e-6 of each variable's range)."""
-    if not gradient:
-        return kernel_evaluate(rows, engine, space=space, **kw)
-    rows = np.asarray(rows, dtype=float)
-    n, dim = rows.shape
-    h = 1e-6 * (space.upper_array - space.lower_array)
-    shifted = [rows]
-    for j in range(dim):
-        for sign in (1.0, -1.0):
-            x = rows.copy()
-            x[:, j] += sign * h[j]
-            shifted.append(x)
-    engines = engine if isinstance(engine, list) else [engine] * n
-    ev = kernel_evaluate(np.concatenate(shifted), engines * (2 * dim + 1), space=space, **kw)
-    base = {f.name: getattr(ev, f.name) for f in dataclasses.fields(ev)}
-    out = {k: (None if v is None else v[:n]) for k, v in base.items()}
-    jacobians = {}
-    for name in FIELDS:
-        v = base[name]
-        if v is None:
-            continue
-        v = v.reshape(2 * dim + 1, n, *v.shape[1:])
-        d = (v[1::2] - v[2::2]) / (2.0 * h.reshape(dim, *([1] * (v.ndim - 1))))
-        jacobians[name] = np.moveaxis(d, 0, -1)
-    return types.SimpleNamespace(**out, jacobians=jacobians)
-
-
-@pytest.fixture
-def exact(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """The kernel's exact jacobians when it has them, else a central-difference stand-in."""
-    if not KERNEL_HAS_GRADIENT:
-        monkeypatch.setattr(core, "evaluate", _difference_evaluate)
-    yield
-
 
 NAMES = ("paper", "paper-admissible", "i3-car", "v6-60")
 
@@ -96,7 +47,8 @@ def _agree(jac: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, rtol: float) -> No
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_pieces_max_is_the_value_bit_for_bit(name: str, exact: None) -> None:
+@pytest.mark.usefixtures("exact")
+def test_pieces_max_is_the_value_bit_for_bit(name: str) -> None:
     problem = problems.get(name)
     X = problem.random_designs(3, seed=5)
     plain = problem.evaluate(X)
@@ -117,7 +69,8 @@ def test_pieces_max_is_the_value_bit_for_bit(name: str, exact: None) -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_physical_jacobians_match_differences_of_the_problem(name: str, exact: None) -> None:
+@pytest.mark.usefixtures("exact")
+def test_physical_jacobians_match_differences_of_the_problem(name: str) -> None:
     problem = problems.get(name)
     x = problem.random_designs(1, seed=11)[0]
     h = 1e-6 * (problem.space.upper_array - problem.space.lower_array)
@@ -130,7 +83,8 @@ def test_physical_jacobians_match_differences_of_the_problem(name: str, exact: N
 
 
 @pytest.mark.parametrize("name", ("paper-admissible", "i3-car"))
-def test_normalised_and_penalised_gradients_match_differences(name: str, exact: None) -> None:
+@pytest.mark.usefixtures("exact")
+def test_normalised_and_penalised_gradients_match_differences(name: str) -> None:
     problem = problems.get(name)
     a = np.random.default_rng(2).uniform(-0.8, 0.8, problem.dim)
     h = np.full(problem.dim, 1e-6)
