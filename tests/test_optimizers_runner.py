@@ -21,8 +21,29 @@ ALL = sorted(optimizers.available())
 CHEAP_BUDGET = {"ppo": 60, "sac": 60}  # RL trains a network per step: keep it short
 
 
-def sphere(X: np.ndarray) -> np.ndarray:
+def _sphere(X: np.ndarray) -> np.ndarray:
     return np.sum((X - 0.2) ** 2, axis=1)
+
+
+class Sphere:
+    """The sphere with its gradient, one piece and no constraint, for kind "gradient"."""
+
+    def __init__(self, f: Any = _sphere) -> None:
+        self.f = f
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return self.f(X)
+
+    def value_and_gradient(self, X: np.ndarray) -> optimizers.GradientValues:
+        v = self.f(X)
+        n = len(X)
+        no_g = np.zeros((n, 0))
+        return optimizers.GradientValues(
+            v, no_g, v, v[:, None], 2.0 * (X - 0.2)[:, None, :], no_g, np.zeros((n, 0, X.shape[1]))
+        )
+
+
+sphere = Sphere()  # with its gradient, so every kind of optimiser can minimise it
 
 
 @pytest.fixture
@@ -132,8 +153,15 @@ def test_every_optimiser_spends_exactly_its_budget(name):
         calls.append(len(X))
         return sphere(X)
 
-    result = optimizers.minimize(name, f, dim=3, budget=budget, seed=2)
-    assert result.evaluations == len(result.history) == sum(calls) == budget
+    objective: Any = f
+    if optimizers.get(name).kind == "gradient":  # each call costs GRADIENT_COST evaluations
+        budget -= budget % optimizers.GRADIENT_COST
+        objective = Sphere(f)
+        calls_per_row = optimizers.GRADIENT_COST
+    else:
+        calls_per_row = 1
+    result = optimizers.minimize(name, objective, dim=3, budget=budget, seed=2)
+    assert result.evaluations == len(result.history) == sum(calls) * calls_per_row == budget
     hist = result.history
     assert np.array_equal(hist[:, 0], np.arange(budget))
     assert np.array_equal(hist[:, 2], np.minimum.accumulate(hist[:, 1]))
