@@ -191,7 +191,8 @@ def _without_wall_time(records):
 def test_every_optimiser_is_bit_identical_serially_on_a_pool_and_on_dask(tmp_path):
     import optimizers
 
-    names = tuple(optimizers.available())
+    # on an environment: every optimiser but the gradient ones, which need a problem
+    names = tuple(n for n, i in optimizers.available().items() if i.kind != "gradient")
     assert {"aca", "aca-sym", "cmaes", "random", "de", "ppo", "sac"} <= set(names)
     settings = {"optimizers": names, "budget": 64, "seeds": 1}
     serial = run(small_settings(tmp_path / "serial", **settings))["records"]

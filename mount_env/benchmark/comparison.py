@@ -162,14 +162,20 @@ def parse_optimizer_list(text: str, flag: str = "--optimizers") -> list[tuple[st
     return [_parse_item(item, flag) for item in items]
 
 
-def _usable_optimizers() -> list[str]:
-    """Every registered optimiser that can run; broken plugins are skipped with a warning."""
+def _usable_optimizers(env: bool = False) -> list[str]:
+    """Every registered optimiser that can run; broken plugins are skipped with a warning.
+
+    ``env``: for an environment target, without the gradient optimisers (an environment offers
+    no gradients; they run on problems).
+    """
     import optimizers
 
     names = []
     for name, info in optimizers.available().items():
         if getattr(info, "broken", False):
             print(f"warning: skipping broken optimiser {name!r}: {info.status}", file=sys.stderr)
+            continue
+        if env and info.kind == "gradient":
             continue
         names.append(name)
     return names
@@ -204,6 +210,12 @@ def resolve_optimizers(
             cls = optimizers.get(name)
         except (optimizers.PluginError, KeyError, ValueError) as error:
             raise ValueError(f"{flag}: optimiser {name!r} cannot be used: {error}") from None
+        if env_id and cls.kind == "gradient":
+            raise ValueError(
+                f"{flag}: optimiser {name!r} is of kind 'gradient' and needs a problem's exact "
+                f"gradients, which the environment {env_id!r} does not offer; run it on a "
+                "problem (--problem NAME, or the suite)"
+            )
         try:
             cls.resolve_options(options, dim=dim, budget=budget)
         except (TypeError, ValueError) as error:
@@ -1041,7 +1053,7 @@ def _optimizer_list(
     text: str | None, env_id: str, budget: int, problem: str = ""
 ) -> tuple[str, ...]:
     if text is None:
-        configs: list[Any] = _usable_optimizers()
+        configs: list[Any] = _usable_optimizers(env=bool(env_id))
     else:
         configs = parse_optimizer_list(text)
     return tuple(
