@@ -126,6 +126,12 @@ def one_design(
         peaks,
         force_peaks,
         q,
+        False,
+        np.ones((1, n_mounts, 3)),
+        np.empty((0, 0, forces.shape[1], 6), dtype=np.complex128),
+        np.empty((0, 0, 6, 6)),
+        np.empty((0, 0, 0)),
+        np.empty((0, 0, 0)),
         1,
     )
     finite = True

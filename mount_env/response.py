@@ -19,6 +19,7 @@ the largest, rigid-body modes apart.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import types
@@ -382,6 +383,27 @@ class _Solution(NamedTuple):
     """P_i (B, n_m)."""
     q: np.ndarray | None
     """Q_k (B, H, 6)."""
+    d_stiffness: np.ndarray | None = None
+    """∂K/∂x (B, dim, 6, 6) (with the gradient)."""
+    peaks_jacobian: np.ndarray | None = None
+    """dD_i/dx (B, n_m, dim) (with the gradient)."""
+    force_peaks_jacobian: np.ndarray | None = None
+    """dP_i/dx (B, n_m, dim) (with the gradient and the forces)."""
+
+
+def _lead_force_derivatives(leads_deg: np.ndarray, forces: tuple) -> np.ndarray:
+    """∂F_k/∂α_j per degree, (B, n_leads, K, 6): the derivative of :func:`excitation.combine`,
+    whose lead angles enter only through ω² U_b (cos α_j, sin α_j) of the balance parts."""
+    _, (real, imag), _, balance_scale = forces
+    lead_rad = np.deg2rad(leads_deg)
+    n_leads = lead_rad.shape[-1]
+    parts = real + 1j * imag  # (2 n_leads, K, 6): the cos rows, then the sin rows
+    scale = np.reshape(np.asarray(balance_scale, dtype=float), (-1, 1, 1, 1)) * (np.pi / 180.0)
+    out = (
+        -np.sin(lead_rad)[..., None, None] * parts[None, :n_leads]
+        + np.cos(lead_rad)[..., None, None] * parts[None, n_leads:]
+    )
+    return np.ascontiguousarray(out * scale)
 
 
 def _solve(
@@ -391,8 +413,12 @@ def _solve(
     *,
     want_forces: bool = False,
     want_q: bool = False,
+    want_gradient: bool = False,
 ) -> _Solution:
-    """Run the kernel on a batch; K must be finite and the response too (else a ValueError)."""
+    """Run the kernel on a batch; K must be finite and the response too (else a ValueError).
+
+    ``want_gradient`` adds ∂K/∂x and the jacobians of D_i (and P_i) from the same kernel run,
+    with respect to the physical design variables of the batch's space."""
     parts = batch.parts
     n_designs, n_mounts = parts.positions_m.shape[:2]
     n_harmonics = engines.n_harmonics
@@ -403,6 +429,17 @@ def _solve(
     peaks = np.empty((n_designs, n_mounts))
     force_peaks = np.empty((n_designs, n_mounts))
     q = np.empty((n_designs if want_q else 0, n_harmonics, 6), dtype=complex)
+    dim = batch.space.dim
+    rows = n_designs if want_gradient else 0
+    if want_gradient:
+        d_forces = _lead_force_derivatives(parts.leads_deg, engines.forces)
+    else:
+        d_forces = np.empty((0, 0, n_harmonics, 6), dtype=complex)
+    factors = engines.factors
+    k_scale = np.ones((1, n_mounts, 3)) if factors is None else np.ascontiguousarray(factors)
+    d_stiffness = np.empty((rows, dim, 6, 6))
+    jac_peaks = np.empty((rows, n_mounts, dim))
+    jac_force_peaks = np.empty((rows, n_mounts, dim))
     args = (
         np.ascontiguousarray(parts.positions_m),
         np.ascontiguousarray(parts.angles_deg),
@@ -421,6 +458,12 @@ def _solve(
         peaks,
         force_peaks,
         q,
+        bool(want_gradient),
+        k_scale,
+        d_forces,
+        d_stiffness,
+        jac_peaks,
+        jac_force_peaks,
     )
     with np.errstate(all="ignore"):  # overflow and singular cases are reported below
         if backend == "numba":
@@ -433,7 +476,19 @@ def _solve(
     _check_finite(peaks, "peak displacement")
     if want_forces:
         _check_finite(force_peaks, "peak transmitted force")
-    return _Solution(stiffness, peaks, force_peaks if want_forces else None, q if want_q else None)
+    if not want_gradient:
+        return _Solution(
+            stiffness, peaks, force_peaks if want_forces else None, q if want_q else None
+        )
+    return _Solution(
+        stiffness,
+        peaks,
+        force_peaks if want_forces else None,
+        q if want_q else None,
+        d_stiffness,
+        jac_peaks,
+        jac_force_peaks if want_forces else None,
+    )
 
 
 def _check_stiffness(stiffness: np.ndarray, batch: _Batch, engines: _Engines) -> None:
@@ -648,6 +703,95 @@ def _statics(
     return deflection, q_s, equilibrium
 
 
+REPEATED_EIGENVALUE_GAP = 1e-6
+"""Modes whose ω² lies within this share of the largest ω² of another mode's count as repeated
+for the modal energy's derivative: its eigenvector derivative φ_s φ_sᵀ ∂K φ_r / (ω_r² − ω_s²)
+does not exist at a repeated eigenvalue (the eigenvectors are not unique there) and near one it
+grows like the inverse gap, so those modes' share derivatives are NaN, not a large wrong number."""
+
+REPEATED_FREQUENCY_GAP = 1e-8
+"""The same for the frequencies' derivatives φ_rᵀ ∂K φ_r: closer than this the two ω² are equal
+to the eigensolver's rounding, the sorted frequencies have a kink and the derivative is NaN."""
+
+
+def _modal_jacobians(
+    frequencies: np.ndarray,
+    shapes: np.ndarray,
+    energy: np.ndarray,
+    rigid: np.ndarray,
+    d_stiffness: np.ndarray,
+    mass: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """d f_r/dx (B, 6, dim) and dE_jr/dx (B, 6, 6, dim) from the kernel's ∂K/∂x (B, dim, 6, 6).
+
+    With M-orthonormal φ and M independent of the design, dω_r² = φ_rᵀ ∂K φ_r and (the modal
+    expansion, exact for six coordinates) dφ_r = Σ_{s≠r} φ_s φ_sᵀ ∂K φ_r / (ω_r² − ω_s²). E is
+    invariant to the scale of φ_r, so the φ_r component of dφ_r does not matter.
+    """
+    phi = shapes[:, None]  # (B, 1, 6, 6)
+    projected = np.swapaxes(phi, -1, -2) @ d_stiffness @ phi  # G_sr = φ_sᵀ ∂K φ_r (B, dim, 6, 6)
+    omega2 = (2.0 * np.pi * frequencies) ** 2  # (B, 6)
+    d_omega2 = np.diagonal(projected, axis1=-2, axis2=-1)  # (B, dim, 6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_freq = d_omega2 / (8.0 * np.pi**2 * frequencies[:, None, :])
+    gap = np.abs(omega2[:, :, None] - omega2[:, None, :])  # (B, 6, 6)
+    scale = omega2.max(axis=-1)[:, None, None]
+    np.einsum("...ii->...i", gap)[...] = np.inf
+    closest = gap.min(axis=-1) / scale[..., 0]  # (B, 6), relative
+    bad_freq = rigid | (closest < REPEATED_FREQUENCY_GAP)
+    bad_energy = rigid | (closest < REPEATED_EIGENVALUE_GAP)
+    d_freq = np.where(bad_freq[:, None, :], np.nan, d_freq)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denominator = omega2[:, None, None, :] - omega2[:, None, :, None]  # [s, r]: ω_r² − ω_s²
+        coefficients = np.where(np.eye(6, dtype=bool), 0.0, projected / denominator)
+    d_phi = phi @ coefficients  # (B, dim, 6, 6), column r = dφ_r
+    mass_b = np.broadcast_to(mass, shapes.shape)[:, None]
+    weighted = mass_b @ phi  # M φ
+    d_weighted = mass_b @ d_phi  # M dφ
+    norm = np.einsum("...jr,...jr->...r", phi, weighted)  # φ_rᵀ M φ_r (= 1)
+    d_norm = 2.0 * np.einsum("...jr,...jr->...r", phi, d_weighted)
+    d_energy = (d_phi * weighted + phi * d_weighted) / norm[..., None, :] - energy[:, None] * (
+        d_norm / norm
+    )[..., None, :]
+    d_energy = np.where(bad_energy[:, None, None, :], np.nan, d_energy)
+    return {
+        "natural_frequencies_hz": np.moveaxis(d_freq, 1, -1),
+        "modal_energy": np.moveaxis(d_energy, 1, -1),
+    }
+
+
+def _static_jacobian(
+    q_s: np.ndarray,
+    equilibrium: np.ndarray,
+    stiffness: np.ndarray,
+    d_stiffness: np.ndarray,
+    parts: DesignParts,
+) -> np.ndarray:
+    """ds_i/dx (B, n_m, dim) for s_i = ‖T_i q_s‖, K q_s = load (the load does not depend on the
+    design): ∂q_s = −K⁻¹ ∂K q_s, plus T_i's dependence on r_i. NaN rows without equilibrium."""
+    positions = parts.positions_m
+    n_designs, n_mounts = positions.shape[:2]
+    dim = d_stiffness.shape[1]
+    out = np.full((n_designs, n_mounts, dim), np.nan)
+    rows = np.flatnonzero(equilibrium)
+    if rows.size == 0:
+        return out
+    q = q_s[rows]
+    r = positions[rows]  # (b, n, 3)
+    rhs = d_stiffness[rows] @ q[:, None, :, None]  # (b, dim, 6, 1)
+    d_q = -np.linalg.solve(stiffness[rows][:, None], rhs)[..., 0]  # (b, dim, 6)
+    y = q[:, None, :3] + np.cross(q[:, None, 3:], r)  # T_i q_s = u + θ × r_i, (b, n, 3)
+    d_y = d_q[:, :, None, :3] + np.cross(d_q[:, :, None, 3:], r[:, None])  # (b, dim, n, 3)
+    size = np.linalg.norm(y, axis=-1)  # (b, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_s = np.einsum("bnc,bvnc->bnv", y, d_y) / size[..., None]
+        direct = np.cross(y, q[:, None, 3:]) / size[..., None]  # ∂s_i/∂r_i = (y_i × θ)/s_i
+    for i in range(n_mounts):
+        d_s[:, i, 3 * i : 3 * i + 3] += direct[:, i]
+    out[rows] = d_s
+    return out
+
+
 def _roll_angle(shapes: np.ndarray, energy: np.ndarray, axis: np.ndarray) -> tuple:
     """(angle in degrees in [0, 90] between the TRA and the roll mode's rotation, roll mode)."""
     roll = np.argmax(energy[:, 5, :], axis=-1)  # the mode with the largest share in θz
@@ -690,6 +834,18 @@ class Evaluation:
     """q_s, shape (B, 6); NaN rows where there is no equilibrium."""
     roll_axis_angle_deg: np.ndarray | None = None
     """Angle between the torque roll axis and the roll mode's rotation, shape (B,)."""
+    jacobians: dict[str, np.ndarray] | None = None
+    """With ``evaluate(..., gradient=True)``: for each field F computed among
+    ``mount_peaks_m``, ``mount_force_peaks_n``, ``natural_frequencies_hz``, ``modal_energy`` and
+    ``static_deflection_m``, ``jacobians["F"]`` of shape (*F.shape, dim) is dF/dx with respect to
+    the physical design variables in the space's units (m, deg, N/m). None without the gradient.
+
+    D_i and P_i are differentiated at the peak instant (envelope theorem); where two instants
+    tie for the peak the value has a kink and the derivative is one side's. Derivatives are NaN
+    where they do not exist: a zero peak; a rigid-body mode's frequency and shares (and every
+    s_i when there is no equilibrium); the shares of modes whose ω² lies within
+    :data:`REPEATED_EIGENVALUE_GAP` (relative) of another's, and their frequencies when within
+    :data:`REPEATED_FREQUENCY_GAP` (a repeated eigenvalue: the sorted frequency has a kink)."""
 
 
 def _check_flag(value: object, name: str) -> bool:
@@ -706,6 +862,7 @@ def evaluate(
     with_forces: bool = True,
     backend: str | None = None,
     space: DesignSpace | None = None,
+    gradient: bool = False,
 ) -> Evaluation:
     """Evaluate designs in one pass: D, and (optionally) P, modes, E, statics, the TRA angle.
 
@@ -715,22 +872,58 @@ def evaluate(
     (numba when it imports, overridable with $MOUNT_ENV_BACKEND). ``space`` fixes the layout
     (default: the paper's 3 mounts for the engine's cylinders); a design of another length is a
     ValueError. ``with_frequencies=False`` and ``with_forces=False`` skip what they name.
+    ``gradient=True`` adds :attr:`Evaluation.jacobians`, the exact derivatives of D_i, P_i, the
+    frequencies, the modal energy and the static deflection from the same kernel run (the
+    values are the same bits as without it).
     """
     with_frequencies = _check_flag(with_frequencies, "with_frequencies")
     with_forces = _check_flag(with_forces, "with_forces")
-    one = _fast_one(designs, engine, space, backend, with_forces)
-    if one is not None:
-        return _evaluation(one.batch(), one.engines, one.solution, with_frequencies, with_forces)
+    gradient = _check_flag(gradient, "gradient")
+    if not gradient:
+        one = _fast_one(designs, engine, space, backend, with_forces)
+        if one is not None:
+            return _evaluation(
+                one.batch(), one.engines, one.solution, with_frequencies, with_forces
+            )
     batch = _as_batch(designs, engine, space)
-    return _evaluate_batch(batch, engine, with_frequencies, with_forces, _resolve_backend(backend))
+    return _evaluate_batch(
+        batch, engine, with_frequencies, with_forces, _resolve_backend(backend), gradient
+    )
 
 
-def _empty(batch: _Batch, with_frequencies: bool, with_forces: bool) -> Evaluation:
+def _empty(
+    batch: _Batch, with_frequencies: bool, with_forces: bool, gradient: bool = False
+) -> Evaluation:
     n_mounts = batch.space.n_mounts
     zeros = np.zeros
     forces = (zeros((0, n_mounts)), zeros(0)) if with_forces else (None, None)
     if not with_frequencies:
-        return Evaluation(zeros((0, n_mounts)), zeros(0), None, None, *forces)
+        empty = Evaluation(zeros((0, n_mounts)), zeros(0), None, None, *forces)
+    else:
+        empty = _empty_modal(n_mounts, forces)
+    if not gradient:
+        return empty
+    jacobians = {}
+    for name in _JACOBIAN_FIELDS:
+        value = getattr(empty, name)
+        if value is not None:
+            jacobians[name] = zeros((*value.shape, batch.space.dim))
+    return dataclasses.replace(empty, jacobians=jacobians)
+
+
+_JACOBIAN_FIELDS = (
+    "mount_peaks_m",
+    "mount_force_peaks_n",
+    "natural_frequencies_hz",
+    "modal_energy",
+    "static_deflection_m",
+)
+"""The fields that ``evaluate(..., gradient=True)`` differentiates (the maxima D and P are not
+smooth where two pieces tie; their pieces are)."""
+
+
+def _empty_modal(n_mounts: int, forces: tuple) -> Evaluation:
+    zeros = np.zeros
     return Evaluation(
         zeros((0, n_mounts)),
         zeros(0),
@@ -746,12 +939,17 @@ def _empty(batch: _Batch, with_frequencies: bool, with_forces: bool) -> Evaluati
 
 
 def _evaluate_batch(
-    batch: _Batch, engine: EngineArg, with_frequencies: bool, with_forces: bool, backend: str
+    batch: _Batch,
+    engine: EngineArg,
+    with_frequencies: bool,
+    with_forces: bool,
+    backend: str,
+    gradient: bool = False,
 ) -> Evaluation:
     engines = _engines(engine, batch.designs.shape[0])
     if batch.designs.shape[0] == 0:  # the solver's reshapes need a design; keep the shapes
-        return _empty(batch, with_frequencies, with_forces)
-    solution = _solve(batch, engines, backend, want_forces=with_forces)
+        return _empty(batch, with_frequencies, with_forces, gradient)
+    solution = _solve(batch, engines, backend, want_forces=with_forces, want_gradient=gradient)
     return _evaluation(batch, engines, solution, with_frequencies, with_forces)
 
 
@@ -766,14 +964,26 @@ def _evaluation(
     peaks = solution.peaks
     forces = solution.force_peaks
     force_fields = (forces, forces.max(axis=-1)) if with_forces else (None, None)
+    jacobians = None
+    if solution.peaks_jacobian is not None:
+        jacobians = {"mount_peaks_m": solution.peaks_jacobian}
+        if with_forces:
+            jacobians["mount_force_peaks_n"] = solution.force_peaks_jacobian
     if not with_frequencies:
-        return Evaluation(peaks, peaks.max(axis=-1), None, None, *force_fields)
+        return Evaluation(peaks, peaks.max(axis=-1), None, None, *force_fields, jacobians=jacobians)
     frequencies, shapes = _modes(solution.stiffness, engines)
     rigid = _rigid(frequencies, batch.parts.positions_m)
     energy = _energy(shapes, engines.mass)
     deflection, q_s, equilibrium = _statics(solution.stiffness, rigid, batch.parts, engines)
     axis = cached(engines.first, "torque_roll_axis", _frozen_tra)  # the same bits, once
     angle, _ = _roll_angle(shapes, energy, axis)
+    if jacobians is not None:
+        jacobians.update(
+            _modal_jacobians(frequencies, shapes, energy, rigid, solution.d_stiffness, engines.mass)
+        )
+        jacobians["static_deflection_m"] = _static_jacobian(
+            q_s, equilibrium, solution.stiffness, solution.d_stiffness, batch.parts
+        )
     return Evaluation(
         peaks,
         peaks.max(axis=-1),
@@ -785,6 +995,7 @@ def _evaluation(
         static_equilibrium=equilibrium,
         static_displacement=q_s,
         roll_axis_angle_deg=angle,
+        jacobians=jacobians,
     )
 
 
