@@ -352,8 +352,9 @@ def peak_squared(
     d: np.ndarray,
     g: np.ndarray,
 ) -> tuple:
-    """(max, argmax) over a period of ‖d(τ)‖² for d(τ) = Re Σ_k H_k e^{i m_k τ}, harmonics (K, 3), with the
-    grid's cos m_k τ_n and sin m_k τ_n tables (K, N) and scratch d (3, N) and g (N,).
+    """(max, argmax) over a period of ‖d(τ)‖² for d(τ) = Re Σ_k H_k e^{i m_k τ}, harmonics
+    (K, 3), with the grid's cos m_k τ_n and sin m_k τ_n tables (K, N) and scratch d (3, N)
+    and g (N,).
 
     d is summed on the grid (the loop over n vectorises), then each grid local maximum n is a
     candidate: it brackets a true local maximum τ* within ±h (h = 2π/N). The grid point nearest
