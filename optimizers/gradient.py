@@ -15,7 +15,9 @@ within round-off, from either side).
 Multi-starts and the restart rule: the first start is the box centre (``first_start="centre"``,
 the default) or a uniform point; whenever SLSQP stops, whether it converged, failed or ran out of
 iterations, a new start is drawn uniformly from the box with ``self.rng``, until the budget is
-spent. Every point SLSQP evaluates goes through the budgeted objective, so the runner records the
+spent. A start where a jacobian holds NaN (a derivative the kernel leaves undefined: a rigid-body
+mode, a repeated eigenvalue; the centre of the paper's space is a mechanism) is skipped after its
+one evaluation: SLSQP could not leave it. Later NaN entries are replaced by 0 (see :class:`SLSQP`). Every point SLSQP evaluates goes through the budgeted objective, so the runner records the
 best feasible design of all starts, as for every optimiser.
 """
 
@@ -98,7 +100,7 @@ class SLSQP(Optimizer):
 
         cache = _Cache(objective)
         statuses: Counter[str] = Counter()
-        self.extra = {"starts": 0, "statuses": {}, "nan_jacobian_entries": 0}
+        self.extra = {"starts": 0, "skipped_starts": 0, "statuses": {}, "nan_jacobian_entries": 0}
         margin, dim = self.config["margin"], self.dim
         first = self.config["first_start"] == "centre"
         try:
@@ -106,6 +108,12 @@ class SLSQP(Optimizer):
                 x0 = np.zeros(dim) if first else self.rng.uniform(-1.0, 1.0, dim)
                 first = False
                 start = cache.at(x0)
+                if (
+                    np.isnan(start.pieces_jacobian).any()
+                    or np.isnan(start.constraint_pieces_jacobian).any()
+                ):
+                    self.extra["skipped_starts"] += 1
+                    continue
                 ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
                 z0 = np.append(x0, float(start.value[0]) / ref)
 

@@ -182,6 +182,9 @@ def test_slsqp_on_paper_beats_the_centre_and_random_search() -> None:
 
 
 @pytest.mark.usefixtures("exact")
+# the kernel's modal jacobians warn (NaN in a matmul) at designs with a rigid-body mode, whose
+# derivatives it documents as NaN: reported to the kernel's branch, not this test's concern
+@pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
 def test_slsqp_finds_a_feasible_design_on_a_constrained_problem() -> None:
     problem = problems.get("paper-admissible")
     r = optimizers.minimize("slsqp", problem, problem.dim, 60 * GRADIENT_COST, seed=0)

@@ -20,6 +20,10 @@ from gradient_shim import exact  # noqa: F401  (a fixture)
 import mount_env.problems.core as core
 from mount_env import problems
 
+RTOL = 1e-4
+"""Agreement asked of the Problem layer: wrong wiring (piece, active mode, sag or scenario,
+factor, sign) is wrong by O(1); the kernel's own accuracy (1e-6) is tests/test_gradients.py's."""
+
 NAMES = ("paper", "paper-admissible", "i3-car", "v6-60")
 
 
@@ -37,8 +41,12 @@ def _differences(f, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def _agree(jac: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, rtol: float) -> None:
-    """jac equals the central difference wherever the one-sided ones agree (away from kinks)."""
-    scale = np.maximum(np.abs(fwd) + np.abs(bwd), 1e-8 * max(1.0, np.abs(fwd).max()))
+    """jac equals the central difference wherever the one-sided ones agree (away from kinks).
+
+    Errors are relative to the entry, floored at 1e-5 of the largest entry: a derivative a
+    million times smaller than the others is mostly the differences' round-off.
+    """
+    scale = np.maximum(np.abs(fwd) + np.abs(bwd), 1e-5 * np.abs(fwd).max())
     smooth = (np.abs(fwd - bwd) <= 1e-3 * scale) & np.isfinite(jac)
     assert smooth.mean() > 0.5, "most entries should be away from kinks"
     central = (fwd + bwd) / 2.0
@@ -76,10 +84,10 @@ def test_physical_jacobians_match_differences_of_the_problem(name: str) -> None:
     h = 1e-6 * (problem.space.upper_array - problem.space.lower_array)
     r = problem.evaluate(x, gradient=True)
     fwd, bwd, _ = _differences(lambda v: problem.evaluate(v, gradient=True).value_pieces[0], x, h)
-    _agree(r.value_pieces_jacobian[0], fwd, bwd, 1e-4)
+    _agree(r.value_pieces_jacobian[0], fwd, bwd, RTOL)
     if problem.n_constraints:
         fwd, bwd, _ = _differences(lambda v: problem.evaluate(v).per_scenario_constraints[0], x, h)
-        _agree(r.constraints_jacobian[0], fwd, bwd, 1e-4)
+        _agree(r.constraints_jacobian[0], fwd, bwd, RTOL)
 
 
 @pytest.mark.parametrize("name", ("paper-admissible", "i3-car"))
@@ -90,15 +98,15 @@ def test_normalised_and_penalised_gradients_match_differences(name: str) -> None
     h = np.full(problem.dim, 1e-6)
     out = problem.value_and_gradient(a[None, :])
     fwd, bwd, _ = _differences(lambda z: problem.value_and_gradient(z[None, :]).pieces[0], a, h)
-    _agree(out.pieces_jacobian[0], fwd, bwd, 1e-4)
+    _agree(out.pieces_jacobian[0], fwd, bwd, RTOL)
     fwd, bwd, _ = _differences(
         lambda z: problem.value_and_gradient(z[None, :]).constraint_pieces[0], a, h
     )
-    _agree(out.constraint_pieces_jacobian[0], fwd, bwd, 1e-4)
+    _agree(out.constraint_pieces_jacobian[0], fwd, bwd, RTOL)
     value, grad = problem.penalized_and_gradient(a[None, :])
     np.testing.assert_array_equal(value, problem.evaluate(problem.space.to_physical(a)).penalized)
     fwd, bwd, _ = _differences(lambda z: problem.penalized_and_gradient(z[None, :])[0], a, h)
-    _agree(grad, fwd, bwd, 1e-4)
+    _agree(grad, fwd, bwd, RTOL)
 
 
 def _evaluation(**fields: np.ndarray) -> types.SimpleNamespace:
