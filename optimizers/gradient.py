@@ -17,12 +17,16 @@ the default) or a uniform point; whenever SLSQP stops, whether it converged, fai
 iterations, a new start is drawn uniformly from the box with ``self.rng``, until the budget is
 spent. A start where a jacobian holds NaN (a derivative the kernel leaves undefined: a rigid-body
 mode, a repeated eigenvalue; the centre of the paper's space is a mechanism) is skipped after its
-one evaluation: SLSQP could not leave it. Later NaN entries are replaced by 0 (see :class:`SLSQP`). Every point SLSQP evaluates goes through the budgeted objective, so the runner records the
-best feasible design of all starts, as for every optimiser.
+one evaluation: the solver could not leave it. Later NaN entries are replaced by 0 (see
+:class:`EpigraphMultiStart`). Every point the solver evaluates goes through the budgeted
+objective, so the runner records the best feasible design of all starts, as for every optimiser.
+``ipopt`` (optimizers/external/cyipopt_ipopt.py) is the same with Ipopt as the local solver.
 """
 
 from __future__ import annotations
 
+import abc
+import math
 from collections import Counter
 from typing import Any, ClassVar
 
@@ -31,7 +35,7 @@ import numpy as np
 from .base import BudgetedObjective, GradientValues, Optimizer, Option
 from .registry import register
 
-__all__ = ["SLSQP"]
+__all__ = ["SLSQP", "EpigraphMultiStart"]
 
 
 class _Cache:
@@ -63,22 +67,25 @@ def _unit(dim: int) -> Any:
     return lambda z: e_t
 
 
-@register("slsqp")
-class SLSQP(Optimizer):
-    """SLSQP on the epigraph of the minimax, restarted from random points until the budget ends.
+class EpigraphMultiStart(Optimizer):
+    """The epigraph of the minimax, solved from start after start until the budget ends.
 
-    The pieces are divided by the largest piece at each start (at least 1e-12), so that t is of
-    order one like the constraints and the box; NaN entries of a jacobian (a repeated eigenvalue)
-    are replaced by 0 and counted in ``extra["nan_jacobian_entries"]``.
+    Subclasses name the local solver (:meth:`solve`). The pieces are divided by the largest piece
+    at each start (at least 1e-12), so that t is of order one like the constraints and the box;
+    NaN entries of a jacobian met after the start (a repeated eigenvalue on the way) are replaced
+    by 0 and counted in ``extra["nan_jacobian_entries"]``.
     """
 
-    description = "SLSQP on the minimax epigraph with exact gradients, random multi-starts"
     kind = "gradient"
     handles_constraints = True
     options: ClassVar[dict[str, Option]] = {
-        "max_iterations": Option(100, "SLSQP iterations per start", "int", low=1),
+        "max_iterations": Option(100, "the local solver's iterations per start", "int", low=1),
         "tolerance": Option(
-            1e-8, "SLSQP's ftol (on t / the start's value)", "float", low=0.0, low_open=True
+            1e-8,
+            "the local solver's tolerance (on t / the start's value)",
+            "float",
+            low=0.0,
+            low_open=True,
         ),
         "margin": Option(
             1e-6,
@@ -94,15 +101,26 @@ class SLSQP(Optimizer):
         ),
     }
 
+    @abc.abstractmethod
+    def solve(
+        self,
+        fun: Any,
+        jac: Any,
+        z0: np.ndarray,
+        bounds: list[tuple[float, float]],
+        ineq: Any,
+        ineq_jac: Any,
+    ) -> str:
+        """Minimise fun(z) subject to ineq(z) >= 0 within bounds from z0; the solver's message."""
+
     def optimize(self, objective: BudgetedObjective, env: Any = None) -> None:
         del env
-        from scipy.optimize import minimize
-
         cache = _Cache(objective)
         statuses: Counter[str] = Counter()
         self.extra = {"starts": 0, "skipped_starts": 0, "statuses": {}, "nan_jacobian_entries": 0}
         margin, dim = self.config["margin"], self.dim
         first = self.config["first_start"] == "centre"
+        bounds = [(-1.0, 1.0)] * dim + [(-math.inf, math.inf)]
         try:
             while True:
                 x0 = np.zeros(dim) if first else self.rng.uniform(-1.0, 1.0, dim)
@@ -117,12 +135,12 @@ class SLSQP(Optimizer):
                 ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
                 z0 = np.append(x0, float(start.value[0]) / ref)
 
-                def pieces(z: np.ndarray, ref: float = ref) -> np.ndarray:
+                def ineq(z: np.ndarray, ref: float = ref) -> np.ndarray:
                     out = cache.at(z[:dim])
                     c = [z[dim] - out.pieces[0] / ref, -out.constraint_pieces[0] - margin]
                     return np.concatenate(c)
 
-                def pieces_jac(z: np.ndarray, ref: float = ref) -> np.ndarray:
+                def ineq_jac(z: np.ndarray, ref: float = ref) -> np.ndarray:
                     out = cache.at(z[:dim])
                     dp = np.nan_to_num(out.pieces_jacobian[0], nan=0.0) / ref
                     dg = np.nan_to_num(out.constraint_pieces_jacobian[0], nan=0.0)
@@ -131,19 +149,8 @@ class SLSQP(Optimizer):
                     return np.vstack([top, bottom])
 
                 self.extra["starts"] += 1
-                result = minimize(
-                    lambda z: z[dim],
-                    z0,
-                    jac=_unit(dim),
-                    method="SLSQP",
-                    bounds=[(-1.0, 1.0)] * dim + [(None, None)],
-                    constraints=[{"type": "ineq", "fun": pieces, "jac": pieces_jac}],
-                    options={
-                        "maxiter": self.config["max_iterations"],
-                        "ftol": self.config["tolerance"],
-                    },
-                )
-                statuses[str(result.message)] += 1
+                message = self.solve(_last, _unit(dim), z0, bounds, ineq, ineq_jac)
+                statuses[message] += 1
                 self._note(statuses, cache)
         finally:
             self._note(statuses, cache)
@@ -151,3 +158,38 @@ class SLSQP(Optimizer):
     def _note(self, statuses: Counter[str], cache: _Cache) -> None:
         self.extra["statuses"] = dict(sorted(statuses.items()))
         self.extra["nan_jacobian_entries"] = cache.nan_entries
+
+
+def _last(z: np.ndarray) -> float:
+    """t, the epigraph's objective: the last variable."""
+    return float(z[-1])
+
+
+@register("slsqp")
+class SLSQP(EpigraphMultiStart):
+    """SciPy's SLSQP on the epigraph (see the module docstring), ``maxiter`` and ``ftol`` being
+    the options ``max_iterations`` and ``tolerance``."""
+
+    description = "SLSQP on the minimax epigraph with exact gradients, random multi-starts"
+
+    def solve(
+        self,
+        fun: Any,
+        jac: Any,
+        z0: np.ndarray,
+        bounds: list[tuple[float, float]],
+        ineq: Any,
+        ineq_jac: Any,
+    ) -> str:
+        from scipy.optimize import minimize
+
+        result = minimize(
+            fun,
+            z0,
+            jac=jac,
+            method="SLSQP",
+            bounds=[tuple(b if math.isfinite(b) else None for b in pair) for pair in bounds],
+            constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
+            options={"maxiter": self.config["max_iterations"], "ftol": self.config["tolerance"]},
+        )
+        return str(result.message)

@@ -190,3 +190,54 @@ def test_slsqp_finds_a_feasible_design_on_a_constrained_problem() -> None:
     r = optimizers.minimize("slsqp", problem, problem.dim, 60 * GRADIENT_COST, seed=0)
     assert r.feasible_found
     assert problem.evaluate(problem.space.to_physical(r.best_feasible_x)).feasible[0]
+
+
+# --- ipopt (cyipopt is not installable here: pip finds no Ipopt library to build against) -------
+
+
+def _fresh_ipopt_module(monkeypatch: pytest.MonkeyPatch, cyipopt: object) -> object:
+    import importlib
+    import sys
+
+    monkeypatch.setitem(sys.modules, "cyipopt", cyipopt)
+    monkeypatch.delitem(sys.modules, "optimizers.external.cyipopt_ipopt", raising=False)
+    return importlib.import_module("optimizers.external.cyipopt_ipopt")
+
+
+def test_ipopt_without_cyipopt_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    from optimizers.registry import OptionalDependencyMissing
+
+    with pytest.raises(OptionalDependencyMissing, match=r"cyipopt.*mount-env\[ipopt\]"):
+        _fresh_ipopt_module(monkeypatch, None)  # None in sys.modules: "not installed"
+
+
+def test_ipopt_drives_cyipopt_with_the_epigraph(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stand-in cyipopt (SciPy's SLSQP behind minimize_ipopt's interface) checks the wiring:
+    bounds, the constraint, the options; the multi-start loop is slsqp's, tested above."""
+    import types
+
+    from scipy.optimize import minimize
+
+    seen: list[dict] = []
+
+    def minimize_ipopt(fun, x0, jac, bounds, constraints, options):
+        seen.append(options)
+        assert all(np.isfinite(b).all() for b in bounds)  # Ipopt wants numbers, 1e20 = none
+        scipy_bounds = [tuple(None if abs(b) >= 1e20 else b for b in pair) for pair in bounds]
+        return minimize(
+            fun,
+            x0,
+            jac=jac,
+            bounds=scipy_bounds,
+            constraints=constraints,
+            method="SLSQP",
+            options={"maxiter": options["max_iter"]},
+        )
+
+    module = _fresh_ipopt_module(monkeypatch, types.SimpleNamespace(minimize_ipopt=minimize_ipopt))
+    objective = BudgetedObjective(_kinked(), 2, 200, gradient_fn=_kinked().value_and_gradient)
+    solver = module.Ipopt(dim=2, budget=200, rng=np.random.default_rng(0))
+    with pytest.raises(BudgetExhausted):
+        solver.optimize(objective)
+    assert abs(objective.best_feasible_value - 0.29) < 1e-5
+    assert seen[0]["hessian_approximation"] == "limited-memory" and seen[0]["max_iter"] == 100
