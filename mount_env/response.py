@@ -744,6 +744,9 @@ def _modal_jacobians(
     with np.errstate(divide="ignore", invalid="ignore"):
         denominator = omega2[:, None, None, :] - omega2[:, None, :, None]  # [s, r]: ω_r² − ω_s²
         coefficients = np.where(np.eye(6, dtype=bool), 0.0, projected / denominator)
+    # A repeated pair's coefficient is inf: its columns are NaN below anyway; keep the others'
+    # products free of inf · 0.
+    coefficients[~np.isfinite(coefficients)] = 0.0
     d_phi = phi @ coefficients  # (B, dim, 6, 6), column r = dφ_r
     mass_b = np.broadcast_to(mass, shapes.shape)[:, None]
     weighted = mass_b @ phi  # M φ
