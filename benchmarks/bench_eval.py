@@ -125,6 +125,58 @@ def bench_full_evaluation(batch_size: int, repeats: int) -> dict[str, float]:
     return {"evaluate_everything_1_thread_us_per_design": seconds / batch_size * 1e6}
 
 
+def bench_gradient(batch_size: int, repeats: int) -> dict[str, float]:
+    """Value-and-gradient over value of the same batch (``evaluate(..., gradient=True)`` against
+    ``evaluate``), one thread, CPU time: the paper problem (D only, as its objective needs) and
+    i4-car (P, modes and statics for its constraints, one engine per row over its scenarios),
+    timed in interleaved rounds like :func:`bench_batch`."""
+    from mount_env import evaluate, problems
+
+    cases = {}
+    for name in ("paper", "i4-car"):
+        problem = problems.get(name)
+        designs = problem.space.sample(
+            np.random.default_rng(2), batch_size // len(problem.scenarios)
+        )
+        rows = np.repeat(designs, len(problem.scenarios), axis=0)
+        engines = list(problem.scenarios) * len(designs)
+        engine = engines[0] if len(problem.scenarios) == 1 else engines
+        flags = {
+            "space": problem.space,
+            "with_frequencies": bool(problem.constraints),
+            "with_forces": problem.objective_info.needs_forces,
+        }
+        cases[name] = (rows, engine, flags)
+    candidates = {}
+    for name, (rows, engine, flags) in cases.items():
+        candidates[f"{name}_value"] = lambda r=rows, e=engine, f=flags: evaluate(r, e, **f)
+        candidates[f"{name}_gradient"] = lambda r=rows, e=engine, f=flags: evaluate(
+            r, e, gradient=True, **f
+        )
+
+    def rounds() -> dict[str, float]:
+        for function in candidates.values():
+            function()  # warm-up: compilation, caches
+        cpu: dict[str, list[float]] = {name: [] for name in candidates}
+        for _ in range(repeats):
+            for name, function in candidates.items():
+                start = time.thread_time()
+                function()
+                cpu[name].append(time.thread_time() - start)
+        return {name: statistics.median(ts) for name, ts in cpu.items()}
+
+    one = _one_thread(rounds)
+    out: dict[str, float] = {}
+    for name, (rows, _, _) in cases.items():
+        key = name.replace("-", "_")
+        out[f"gradient_{key}_1_thread_cpu_us_per_row"] = one[f"{name}_gradient"] / len(rows) * 1e6
+        out[f"value_{key}_1_thread_cpu_us_per_row"] = one[f"{name}_value"] / len(rows) * 1e6
+        out[f"gradient_over_value_time_ratio_{key}"] = (
+            one[f"{name}_gradient"] / one[f"{name}_value"]
+        )
+    return out
+
+
 def _general_peak(design: np.ndarray) -> float:
     """``peak_displacement(design)`` as it ran before the one-design path: the general batch
     checks and set-up for a batch of one (kept here as the baseline, like _previous_kernel.py)."""
@@ -289,6 +341,7 @@ def main(argv: list[str] | None = None) -> None:
     result: dict[str, object] = {"provenance": _record.start(), "quick": args.quick}
     result.update(bench_batch(4096, repeats))
     result.update(bench_full_evaluation(4096, max(3, repeats // 3)))
+    result.update(bench_gradient(1024, max(3, repeats // 3)))
     result.update(bench_single(200 if args.quick else 2000, repeats))
     result["one_design_over_batched_time_ratio"] = (
         result["one_design_cpu_us_per_call"] / result["paper_1_thread_cpu_us_per_design"]

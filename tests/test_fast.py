@@ -209,6 +209,9 @@ def test_the_one_design_path_gives_the_batched_paths_bits(case, seed):
             general = evaluate(design, engine, space=space)
         for field in dataclasses.fields(alone):
             value = getattr(alone, field.name)
+            if value is None:  # jacobians, without gradient=True
+                assert getattr(general, field.name) is None, field
+                continue
             assert np.array_equal(value, getattr(general, field.name), equal_nan=True), field
         one_row = evaluate(design[None], engine, space=space, with_frequencies=False)
         assert np.array_equal(one_row.peak_m, batch.peak_m[i : i + 1])
