@@ -714,10 +714,23 @@ REPEATED_FREQUENCY_GAP = 1e-8
 to the eigensolver's rounding, the sorted frequencies have a kink and the derivative is NaN."""
 
 
+def _left(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A_b X_bv for a (B, 6, 6) and x (B, dim, 6, 6), as B products of 6 × 6·dim (a stack of
+    B·dim 6 × 6 products costs NumPy several times more)."""
+    n, dim = x.shape[:2]
+    wide = np.ascontiguousarray(np.swapaxes(x, 1, 2)).reshape(n, 6, dim * 6)
+    return np.swapaxes((a @ wide).reshape(n, 6, dim, 6), 1, 2)
+
+
+def _right(x: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """X_bv A_b for x (B, dim, 6, 6) and a (B, 6, 6), as B products of 6·dim × 6."""
+    n, dim = x.shape[:2]
+    return (x.reshape(n, dim * 6, 6) @ a).reshape(n, dim, 6, 6)
+
+
 def _modal_jacobians(
     frequencies: np.ndarray,
     shapes: np.ndarray,
-    energy: np.ndarray,
     rigid: np.ndarray,
     d_stiffness: np.ndarray,
     mass: np.ndarray,
@@ -729,7 +742,8 @@ def _modal_jacobians(
     invariant to the scale of φ_r, so the φ_r component of dφ_r does not matter.
     """
     phi = shapes[:, None]  # (B, 1, 6, 6)
-    projected = np.swapaxes(phi, -1, -2) @ d_stiffness @ phi  # G_sr = φ_sᵀ ∂K φ_r (B, dim, 6, 6)
+    # G_sr = φ_sᵀ ∂K φ_r (B, dim, 6, 6)
+    projected = _left(np.swapaxes(shapes, -1, -2), _right(d_stiffness, shapes))
     omega2 = (2.0 * np.pi * frequencies) ** 2  # (B, 6)
     d_omega2 = np.diagonal(projected, axis1=-2, axis2=-1)  # (B, dim, 6)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -741,22 +755,19 @@ def _modal_jacobians(
     bad_freq = rigid | (closest < REPEATED_FREQUENCY_GAP)
     bad_energy = rigid | (closest < REPEATED_EIGENVALUE_GAP)
     d_freq = np.where(bad_freq[:, None, :], np.nan, d_freq)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denominator = omega2[:, None, None, :] - omega2[:, None, :, None]  # [s, r]: ω_r² − ω_s²
-        coefficients = np.where(np.eye(6, dtype=bool), 0.0, projected / denominator)
-    # A repeated pair's coefficient is inf: its columns are NaN below anyway; keep the others'
-    # products free of inf · 0.
-    coefficients[~np.isfinite(coefficients)] = 0.0
-    d_phi = phi @ coefficients  # (B, dim, 6, 6), column r = dφ_r
-    mass_b = np.broadcast_to(mass, shapes.shape)[:, None]
-    weighted = mass_b @ phi  # M φ
-    d_weighted = mass_b @ d_phi  # M dφ
-    norm = np.einsum("...jr,...jr->...r", phi, weighted)  # φ_rᵀ M φ_r (= 1)
-    d_norm = 2.0 * np.einsum("...jr,...jr->...r", phi, d_weighted)
-    d_energy = (d_phi * weighted + phi * d_weighted) / norm[..., None, :] - energy[:, None] * (
-        d_norm / norm
-    )[..., None, :]
-    d_energy = np.where(bad_energy[:, None, None, :], np.nan, d_energy)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inverse_gap = 1.0 / (omega2[:, None, :] - omega2[:, :, None])  # [s, r]: 1/(ω_r² − ω_s²)
+    # The diagonal, and a repeated pair's inf (its columns are NaN below anyway), contribute 0.
+    inverse_gap[~np.isfinite(inverse_gap)] = 0.0
+    np.einsum("...ii->...i", inverse_gap)[...] = 0.0
+    d_phi = _left(shapes, projected * inverse_gap[:, None])  # (B, dim, 6, 6), column r = dφ_r
+    mass_b = np.broadcast_to(mass, shapes.shape)
+    weighted = (mass_b @ shapes)[:, None]  # M φ
+    # E_jr = φ_jr (M φ_r)_j / φ_rᵀ M φ_r; the denominator is 1 and stays 1 to first order
+    # (φ_rᵀ M dφ_r = 0 in the modal expansion).
+    d_energy = d_phi * weighted + phi * _left(mass_b, d_phi)
+    if bad_energy.any():
+        d_energy = np.where(bad_energy[:, None, None, :], np.nan, d_energy)
     return {
         "natural_frequencies_hz": np.moveaxis(d_freq, 1, -1),
         "modal_energy": np.moveaxis(d_energy, 1, -1),
@@ -781,13 +792,15 @@ def _static_jacobian(
         return out
     q = q_s[rows]
     r = positions[rows]  # (b, n, 3)
-    rhs = d_stiffness[rows] @ q[:, None, :, None]  # (b, dim, 6, 1)
-    d_q = -np.linalg.solve(stiffness[rows][:, None], rhs)[..., 0]  # (b, dim, 6)
-    y = q[:, None, :3] + np.cross(q[:, None, 3:], r)  # T_i q_s = u + θ × r_i, (b, n, 3)
-    d_y = d_q[:, :, None, :3] + np.cross(d_q[:, :, None, 3:], r[:, None])  # (b, dim, n, 3)
+    rhs = (d_stiffness[rows].reshape(len(rows), dim * 6, 6) @ q[..., None]).reshape(-1, dim, 6)
+    d_q = -(np.linalg.inv(stiffness[rows])[:, None] @ rhs[..., None])[..., 0]  # (b, dim, 6)
+    maps = kinematic_maps(r)  # T_i (b, n, 3, 6)
+    y = (maps @ q[:, None, :, None])[..., 0]  # T_i q_s (b, n, 3)
     size = np.linalg.norm(y, axis=-1)  # (b, n)
+    # y_i·T_i dq = (T_iᵀ y_i)·dq: one (b, n, 6) by (b, 6, dim) product
+    pulled = (np.swapaxes(maps, -1, -2) @ y[..., None])[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        d_s = np.einsum("bnc,bvnc->bnv", y, d_y) / size[..., None]
+        d_s = (pulled @ np.swapaxes(d_q, 1, 2)) / size[..., None]
         direct = np.cross(y, q[:, None, 3:]) / size[..., None]  # ∂s_i/∂r_i = (y_i × θ)/s_i
     for i in range(n_mounts):
         d_s[:, i, 3 * i : 3 * i + 3] += direct[:, i]
@@ -982,7 +995,7 @@ def _evaluation(
     angle, _ = _roll_angle(shapes, energy, axis)
     if jacobians is not None:
         jacobians.update(
-            _modal_jacobians(frequencies, shapes, energy, rigid, solution.d_stiffness, engines.mass)
+            _modal_jacobians(frequencies, shapes, rigid, solution.d_stiffness, engines.mass)
         )
         jacobians["static_deflection_m"] = _static_jacobian(
             q_s, equilibrium, solution.stiffness, solution.d_stiffness, batch.parts
