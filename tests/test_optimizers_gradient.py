@@ -8,7 +8,6 @@ import random
 import gymnasium as gym
 import numpy as np
 import pytest
-from gradient_shim import exact  # noqa: F401  (a fixture)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -167,7 +166,6 @@ def test_slsqp_is_listed_as_a_gradient_optimiser() -> None:
     assert "gradient" in optimizers.KINDS
 
 
-@pytest.mark.usefixtures("exact")
 def test_slsqp_on_paper_beats_the_centre_and_random_search() -> None:
     problem = problems.get("paper")
     budget = 50 * GRADIENT_COST
@@ -181,10 +179,6 @@ def test_slsqp_on_paper_beats_the_centre_and_random_search() -> None:
     assert again == pytest.approx(r.best_feasible_value, rel=1e-12)
 
 
-@pytest.mark.usefixtures("exact")
-# the kernel's modal jacobians warn (NaN in a matmul) at designs with a rigid-body mode, whose
-# derivatives it documents as NaN: reported to the kernel's branch, not this test's concern
-@pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
 def test_slsqp_finds_a_feasible_design_on_a_constrained_problem() -> None:
     problem = problems.get("paper-admissible")
     r = optimizers.minimize("slsqp", problem, problem.dim, 60 * GRADIENT_COST, seed=0)

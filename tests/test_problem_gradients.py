@@ -1,12 +1,8 @@
 """Problem-level gradients: value pieces, the constraints' jacobians, the chain rule to the
 normalised box and the penalised gradient, each against central differences of the Problem's
-own values (issue 20, item 2).
-
-Until the kernel's exact derivatives are on this branch, ``mount_env.evaluate`` has no
-``gradient`` flag; the fixture ``exact`` then stands in a central-difference kernel jacobian
-(tests/test_gradients.py tests the kernel's own). What is tested here is the Problem's work on
-top of it: the pieces' order and units, the active mode, sag and scenario, the caps, the chain
-rule through ``space.to_physical`` and the penalty's pieces.
+own values (issue 20, item 2). tests/test_gradients.py tests the kernel's jacobians; here it is
+the Problem's work on top of them: the pieces' order and units, the active mode, sag and
+scenario, the caps, the chain rule through ``space.to_physical`` and the penalty's pieces.
 """
 
 from __future__ import annotations
@@ -15,7 +11,6 @@ import types
 
 import numpy as np
 import pytest
-from gradient_shim import exact  # noqa: F401  (a fixture)
 
 import mount_env.problems.core as core
 from mount_env import problems
@@ -55,7 +50,6 @@ def _agree(jac: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, rtol: float) -> No
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.usefixtures("exact")
 def test_pieces_max_is_the_value_bit_for_bit(name: str) -> None:
     problem = problems.get(name)
     X = problem.random_designs(3, seed=5)
@@ -77,7 +71,6 @@ def test_pieces_max_is_the_value_bit_for_bit(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.usefixtures("exact")
 def test_physical_jacobians_match_differences_of_the_problem(name: str) -> None:
     problem = problems.get(name)
     x = problem.random_designs(1, seed=11)[0]
@@ -91,7 +84,6 @@ def test_physical_jacobians_match_differences_of_the_problem(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ("paper-admissible", "i3-car"))
-@pytest.mark.usefixtures("exact")
 def test_normalised_and_penalised_gradients_match_differences(name: str) -> None:
     problem = problems.get(name)
     a = np.random.default_rng(2).uniform(-0.8, 0.8, problem.dim)

@@ -16,8 +16,6 @@ from mount_env import problems  # noqa: E402
 from mount_env.torch_physics import PenalizedValue, penalized_value  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-# the kernel's modal jacobians warn (NaN in a matmul) at designs with a rigid-body mode
-pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
 
 
 def _away_from_kinks(problem: problems.Problem, seed: int) -> np.ndarray:
