@@ -238,13 +238,22 @@ def test_a_small_suite_writes_every_output_from_one_store_and_reruns_nothing(tmp
         assert "budget: 3 × dim = 66 evaluations per run (dim 22)" in page
         assert_section(page)
         header = next(ln for ln in page.splitlines() if ln.startswith("| optimiser |"))
-        assert header.endswith("| feasible |"), header
+        assert header.endswith("| median wall time / run (s) | feasible |"), header
+        for label in ("random", "cmaes"):  # the stored runs' median wall time, on the page
+            walls = [
+                r["wall_time_s"]
+                for r in stored
+                if r["problem"] == problem and r["optimizer"] == label
+            ]
+            line = next(ln for ln in page.splitlines() if ln.startswith(f"| {label} | 2 |"))
+            assert line.split("|")[-3].strip() == f"{np.median(walls):.2f}", line
         for label in ("random", "cmaes"):
             finals = _finals(stored, problem, label)
             share = f"{np.isfinite(finals).mean():.0%}"
             line = next(ln for ln in page.splitlines() if ln.startswith(f"| {label} | 2 |"))
             assert line.endswith(f" {share} |"), line
     assert "| cmaes |" in (out / "timings.md").read_text()
+    assert "wall" not in (out / "results.csv").read_text()  # what --verify compares: no times
     before = _outputs(out)
     (out / "results.md").unlink()  # rewritten from the store alone
     # A rerun runs nothing and writes the same bytes.

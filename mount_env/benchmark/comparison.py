@@ -723,7 +723,7 @@ def _problem_section(
     easy = random_design_median("", problem=problem_name)
     target = None if best_known is None else best_known * (1.0 + TARGET_MARGIN)
     rows = summarize(records, -math.inf if target is None else target)
-    table = markdown_table(rows, target, symbol, unit, feasible_column=True)
+    table = markdown_table(rows, target, symbol, unit, feasible_column=True, wall_time_column=True)
     if best_known is None:
         reference = (
             f"- best known {symbol}: none, and no run found a feasible design: no target "
@@ -749,7 +749,9 @@ def _problem_section(
         'found no feasible design counts as +inf ("feasible" is the share of runs that found '
         f"one); the p-value is the two-sided Mann–Whitney rank-sum test of each optimiser's "
         f"best {symbol} against the best optimiser's",
-        "- wall times are in `../timings.md` (not committed)",
+        "- median wall time / run: on the machine that made the table (its provenance below), "
+        "each run's optimisation alone; not reproducible, so it is not in `results.csv` and "
+        "`--verify` does not compare it (`../timings.md` has the totals)",
         "",
         table,
         "![convergence](convergence.png)",

@@ -51,6 +51,7 @@ def markdown_table(
     unit: str = "µm",
     *,
     feasible_column: bool | None = None,
+    wall_time_column: bool = False,
 ) -> str:
     """The comparison table, one row per optimiser, best first; values are the best *feasible*
     ones, labelled with the problem's objective ``symbol`` and ``unit``. A column "feasible"
@@ -59,7 +60,10 @@ def markdown_table(
     best known nor a feasible run) shows the target column as "—".
 
     Only what the runs determine: the same runs give the same table on any machine. The wall
-    times, which depend on the machine, are in :func:`timings_table`.
+    times, which depend on the machine, are in :func:`timings_table`; ``wall_time_column`` adds
+    the median wall time per run all the same (the suite's per-problem pages, so that a fast and
+    a slow optimiser are compared both ways), before "feasible". It is not in the CSV
+    (:func:`write_csv` leaves it out), so ``--verify``, which compares the CSV, never sees it.
     """
     if feasible_column is None:
         feasible_column = any(row.feasible_rate < 1.0 for row in rows)
@@ -68,8 +72,11 @@ def markdown_table(
     lines = [
         f"| optimiser | runs | median {symbol} ({unit}) [IQR] | best {symbol} ({unit}) "
         f"| reached {reached} | median evals to target | rank-sum p vs best |"
+        + (" median wall time / run (s) |" if wall_time_column else "")
         + (" feasible |" if feasible else ""),
-        "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if feasible else ""),
+        "|---|---:|---:|---:|---:|---:|---:|"
+        + ("---:|" if wall_time_column else "")
+        + ("---:|" if feasible else ""),
     ]
     for row in rows:
         lines.append(
@@ -78,6 +85,7 @@ def markdown_table(
             f"| {'—' if target_value is None else f'{row.success_rate:.0%}'} "
             f"| {_number(row.median_evals_to_target, 0)} "
             f"| {_p_value(row.p_value_vs_best)} |"
+            + (f" {row.median_wall_time_s:.2f} |" if wall_time_column else "")
             + (f" {row.feasible_rate:.0%} |" if feasible else "")
         )
     return "\n".join(lines) + "\n"
