@@ -235,3 +235,22 @@ def test_ipopt_drives_cyipopt_with_the_epigraph(monkeypatch: pytest.MonkeyPatch)
         solver.optimize(objective)
     assert abs(objective.best_feasible_value - 0.29) < 1e-5
     assert seen[0]["hessian_approximation"] == "limited-memory" and seen[0]["max_iter"] == 100
+
+
+def test_a_worker_warms_up_the_gradient_kernel_for_gradient_optimisers(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Else the first slsqp job of each worker would time the gradient kernel's compilation."""
+    from mount_env.benchmark.jobs import warm_up
+
+    calls: list[int] = []
+    original = problems.Problem.value_and_gradient
+    monkeypatch.setattr(
+        problems.Problem,
+        "value_and_gradient",
+        lambda self, X: calls.append(len(X)) or original(self, X),
+    )
+    warm_up((), problem_names=("paper",), optimizer_names=("random",))
+    assert calls == []
+    warm_up((), problem_names=("paper",), optimizer_names=("random", "slsqp"))
+    assert calls == [1, 64]

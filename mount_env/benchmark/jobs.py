@@ -501,16 +501,17 @@ def warm_up(
 
     Imports the package and the jobs' optimisers (the first registry lookup loads the plugins:
     seconds), builds each environment and scores a batch of one and a batch of 64 designs
-    (compiling the kernel the worker's thread count selects), scores each problem the same way,
-    and imports torch and SB3 for RL jobs.
+    (compiling the kernel the worker's thread count selects), scores each problem the same way
+    (with its gradient too for gradient optimisers), and imports torch and SB3 for RL jobs.
     """
     import gymnasium as gym
 
     import mount_env  # noqa: F401
     import optimizers
 
+    gradient = False
     for name in optimizer_names:
-        optimizers.get(name)
+        gradient |= optimizers.get(name).kind == "gradient"
     if problem_names:
         from mount_env import problems
 
@@ -518,6 +519,8 @@ def warm_up(
             problem = problems.get(name)
             for n in (1, 64):
                 problem(np.zeros((n, problem.dim)))
+                if gradient:  # the gradient kernel compiles apart from the value kernel
+                    problem.value_and_gradient(np.zeros((n, problem.dim)))
 
     for env_id in env_ids:
         env = gym.make(env_id)
