@@ -28,6 +28,15 @@ value on feasible designs and strictly larger on infeasible ones.
 
 The worst case over the scenarios is one batched :func:`~mount_env.response.evaluate` call with
 one engine per (design, scenario) row (row ``b * S + s``), never a loop over scenarios.
+
+Gradients
+---------
+``evaluate(designs, gradient=True)`` adds the smooth pieces of the minimax and their exact
+jacobians (the kernel's, in the same call): ``value_pieces`` (B, S × n_mounts), whose max is the
+value, ``value_pieces_jacobian`` and ``constraints_jacobian`` (B, S, m, dim), with respect to the
+physical variables. :meth:`Problem.value_and_gradient` gives the same on normalised designs for
+the gradient optimisers (kind "gradient"), :meth:`Problem.penalized_and_gradient` the gradient of
+the penalised value (what :mod:`mount_env.torch_physics` backpropagates).
 """
 
 from __future__ import annotations
