@@ -292,14 +292,16 @@ def solve_harmonics(
                     stiffness[r, c] - kw * kw * mass[r, c], damping * stiffness[r, c]
                 )
             augmented[r, 6] = forces[k, r]
-            if invert:
+        if invert:
+            for r in range(6):
                 for c in range(6):
                     augmented[r, 7 + c] = 1.0 if r == c else 0.0
         if not solve_in_place(augmented, 6):
             return False
         for r in range(6):
             q[k, r] = augmented[r, 6]
-            if invert:
+        if invert:
+            for r in range(6):
                 for c in range(6):
                     inverse[k, r, c] = augmented[r, 7 + c]
     return True
@@ -750,6 +752,7 @@ def design_batch(
         none_3 = np.empty((0, 6, 6))
         none_2 = np.empty((0, 0))
         none_f = np.empty((0, n_orders, 6), dtype=np.complex128)
+        no_gradient = (False, k_scale[0], none_f, none_3, none_2, none_2)
         first = np.int64(chunk) * size  # prange's index may be unsigned; keep indices signed
         for index in range(first, min(first + size, n_designs)):
             b = np.int64(index)
@@ -766,7 +769,7 @@ def design_batch(
                     jac_force_peaks[b],
                 )
             else:
-                gradient = (False, k_scale[0], none_f, none_3, none_2, none_2)
+                gradient = no_gradient
             one_design(
                 positions[b],
                 angles_deg[b],
