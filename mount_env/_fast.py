@@ -126,12 +126,11 @@ def one_design(
         peaks,
         force_peaks,
         q,
-        False,
-        np.ones((1, n_mounts, 3)),
-        np.empty((0, 0, forces.shape[1], 6), dtype=np.complex128),
-        np.empty((0, 0, 6, 6)),
-        np.empty((0, 0, 0)),
-        np.empty((0, 0, 0)),
+        None,
+        None,
+        None,
+        None,
+        None,
         1,
     )
     finite = True

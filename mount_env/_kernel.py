@@ -616,17 +616,19 @@ def one_design(
     """Everything for one design: K into ``stiffness``, D_i into ``peaks``, Q_k into ``q`` and,
     with ``want_forces``, P_i (the peak of K_i d_i + C_i ḋ_i) into ``force_peaks``.
 
-    ``gradient`` is (want, k_scale (n_m, 3), ∂F_k/∂α (n_leads, K, 6), ∂K/∂x (dim, 6, 6),
-    dD_i/dx (n_m, dim), dP_i/dx (n_m, dim)); with ``want`` the last three are written too
+    ``gradient`` is None, or (k_scale (n_m, 3), ∂F_k/∂α (n_leads, K, 6), ∂K/∂x (dim, 6, 6),
+    dD_i/dx (n_m, dim), dP_i/dx (n_m, dim)), the last three then written too
     (:func:`stiffness_derivatives`, :func:`peak_gradient`); the values' arithmetic is the same.
+    numba prunes the ``is None`` branches when it compiles a value run, so that run carries no
+    gradient code (with the code in and a flag, the value path was ~5 % slower).
     A singular impedance matrix gives NaN peaks and Q; the caller reports it.
     """
     maps, local, augmented, harmonics, d, g, _, wide, inverse, d_local, work = scratch
     # inverse is (0, 6, 6) in a value run's scratch: solve_harmonics then leaves it alone
-    want_gradient, k_scale, d_forces, d_stiffness, jac_peaks, jac_force_peaks = gradient
     n_orders, n_mounts = forces.shape[0], positions.shape[0]
     mount_system(positions, angles_deg, k_local, stiffness, maps, local)
-    if want_gradient:
+    if gradient is not None:
+        k_scale, d_forces, d_stiffness, jac_peaks, jac_force_peaks = gradient
         stiffness_derivatives(
             positions, angles_deg, k_scale, local, d_forces.shape[0], d_local, d_stiffness
         )
@@ -658,7 +660,7 @@ def one_design(
             harmonics, multipliers, cos_table, sin_table, newton_steps, d, g
         )
         peaks[i] = math.sqrt(max(squared, 0.0))
-        if want_gradient:
+        if gradient is not None:
             peak_gradient(
                 i, tau, False, q, positions, local, inverse, multipliers, omega_base, beta,
                 d_forces, d_stiffness, d_local, work, jac_peaks[i],
@@ -676,7 +678,7 @@ def one_design(
                 harmonics, multipliers, cos_table, sin_table, newton_steps, d, g
             )
             force_peaks[i] = math.sqrt(max(squared, 0.0))
-            if want_gradient:
+            if gradient is not None:
                 peak_gradient(
                     i, tau, True, q, positions, local, inverse, multipliers, omega_base, beta,
                     d_forces, d_stiffness, d_local, work, jac_force_peaks[i],
@@ -723,12 +725,11 @@ def design_batch(
     peaks: np.ndarray,
     force_peaks: np.ndarray,
     q: np.ndarray,
-    want_gradient: bool,
-    k_scale: np.ndarray,
-    d_forces: np.ndarray,
-    d_stiffness: np.ndarray,
-    jac_peaks: np.ndarray,
-    jac_force_peaks: np.ndarray,
+    k_scale: np.ndarray | None,
+    d_forces: np.ndarray | None,
+    d_stiffness: np.ndarray | None,
+    jac_peaks: np.ndarray | None,
+    jac_force_peaks: np.ndarray | None,
     n_chunks: int,
 ) -> None:
     """The whole batch: positions and angles (B, n_m, 3), k_local (B or 1, n_m, 3), F_k (B, K, 6)
@@ -737,39 +738,34 @@ def design_batch(
     P_i (B, n_m) and, with ``want_q``, Q_k (B, H, 6) (else q may be (0, H, 6)). Designs are
     split into ``n_chunks`` runs, each with its own scratch arrays (one allocation per run).
 
-    With ``want_gradient``: k_scale (B or 1, n_m, 3) is ∂k_local/∂(stiffness variable),
-    d_forces (B, n_leads, K, 6) is ∂F_k/∂α_j per degree, and ∂K/∂x (B, dim, 6, 6), dD_i/dx and
-    dP_i/dx (B, n_m, dim) are written (without it these may have a leading axis of 0).
+    The gradient's five arrays are None for a value run (numba then compiles it without the
+    gradient). Else k_scale (B or 1, n_m, 3) is ∂k_local/∂(stiffness variable), d_forces
+    (B, n_leads, K, 6) is ∂F_k/∂α_j per degree, and ∂K/∂x (B, dim, 6, 6), dD_i/dx and dP_i/dx
+    (B, n_m, dim) are written (dP_i/dx only with ``want_forces``).
     """
     n_designs, n_mounts = positions.shape[0], positions.shape[1]
     n_orders, grid = forces.shape[1], cos_table.shape[1]
     shared = omega_base.shape[0] == 1  # one engine for all designs, or one per design
     shared_k = k_local.shape[0] == 1
-    shared_scale = k_scale.shape[0] == 1
     size = (n_designs + n_chunks - 1) // n_chunks
     for chunk in prange(n_chunks):
-        scratch = new_scratch(n_mounts, n_orders, grid, want_gradient)
-        none_3 = np.empty((0, 6, 6))
-        none_2 = np.empty((0, 0))
-        none_f = np.empty((0, n_orders, 6), dtype=np.complex128)
-        no_gradient = (False, k_scale[0], none_f, none_3, none_2, none_2)
+        scratch = new_scratch(n_mounts, n_orders, grid, d_stiffness is not None)
         first = np.int64(chunk) * size  # prange's index may be unsigned; keep indices signed
         for index in range(first, min(first + size, n_designs)):
             b = np.int64(index)
             e = np.int64(0) if shared else b
             kk = np.int64(0) if shared_k else b
             q_b = q[b] if want_q else scratch[6]
-            if want_gradient:
+            if d_stiffness is None:  # a value run: compiled without the branch below
+                gradient = None
+            else:
                 gradient = (
-                    True,
-                    k_scale[np.int64(0) if shared_scale else b],
+                    k_scale[np.int64(0) if k_scale.shape[0] == 1 else b],
                     d_forces[b],
                     d_stiffness[b],
                     jac_peaks[b],
                     jac_force_peaks[b],
                 )
-            else:
-                gradient = no_gradient
             one_design(
                 positions[b],
                 angles_deg[b],

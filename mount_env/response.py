@@ -429,17 +429,17 @@ def _solve(
     peaks = np.empty((n_designs, n_mounts))
     force_peaks = np.empty((n_designs, n_mounts))
     q = np.empty((n_designs if want_q else 0, n_harmonics, 6), dtype=complex)
-    dim = batch.space.dim
-    rows = n_designs if want_gradient else 0
+    gradient: tuple = (None,) * 5  # a value run: the kernel is compiled without the gradient
     if want_gradient:
-        d_forces = _lead_force_derivatives(parts.leads_deg, engines.forces)
-    else:
-        d_forces = np.empty((0, 0, n_harmonics, 6), dtype=complex)
-    factors = engines.factors
-    k_scale = np.ones((1, n_mounts, 3)) if factors is None else np.ascontiguousarray(factors)
-    d_stiffness = np.empty((rows, dim, 6, 6))
-    jac_peaks = np.empty((rows, n_mounts, dim))
-    jac_force_peaks = np.empty((rows, n_mounts, dim))
+        dim = batch.space.dim
+        factors = engines.factors
+        gradient = (
+            np.ones((1, n_mounts, 3)) if factors is None else np.ascontiguousarray(factors),
+            _lead_force_derivatives(parts.leads_deg, engines.forces),
+            np.empty((n_designs, dim, 6, 6)),
+            np.empty((n_designs, n_mounts, dim)),
+            np.empty((n_designs, n_mounts, dim)),
+        )
     args = (
         np.ascontiguousarray(parts.positions_m),
         np.ascontiguousarray(parts.angles_deg),
@@ -458,12 +458,7 @@ def _solve(
         peaks,
         force_peaks,
         q,
-        bool(want_gradient),
-        k_scale,
-        d_forces,
-        d_stiffness,
-        jac_peaks,
-        jac_force_peaks,
+        *gradient,
     )
     with np.errstate(all="ignore"):  # overflow and singular cases are reported below
         if backend == "numba":
@@ -485,9 +480,9 @@ def _solve(
         peaks,
         force_peaks if want_forces else None,
         q if want_q else None,
-        d_stiffness,
-        jac_peaks,
-        jac_force_peaks if want_forces else None,
+        gradient[2],
+        gradient[3],
+        gradient[4] if want_forces else None,
     )
 
 
