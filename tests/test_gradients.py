@@ -117,6 +117,16 @@ def test_jacobians_match_central_differences_on_every_problem(name, seed):
     assert _compare(problem.space, designs, engines) > 0
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", problems.names())
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4))
+def test_jacobians_match_central_differences_on_many_designs(name, seed, n):
+    problem = problems.get(name)
+    designs, engines = _rows(problem, problem.space.sample(seed, n))
+    assert _compare(problem.space, designs, engines) > 0
+
+
 @pytest.mark.parametrize("name", problems.names())
 def test_jacobians_match_central_differences_at_the_best_knowns(name):
     problem = problems.get(name)
