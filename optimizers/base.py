@@ -420,6 +420,8 @@ class BudgetedObjective:
         out = self._gradient_fn(rows.copy())
         checked = self._check_output(out, fit)
         gradient = self._check_gradient(out, checked, fit)
+        if fit == 0:  # an empty batch: nothing to record
+            return gradient
         repeat = np.repeat
         self._record(
             repeat(rows, cost, axis=0),

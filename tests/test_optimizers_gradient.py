@@ -127,6 +127,38 @@ def test_budgeted_value_and_gradient_cuts_a_batch_and_stops() -> None:
     assert objective.exhausted
 
 
+@given(
+    budget=st.integers(1, 60),
+    batches=st.lists(st.tuples(st.booleans(), st.integers(0, 9)), min_size=1, max_size=12),
+)
+def test_gradient_and_value_calls_share_one_budget(budget: int, batches: list) -> None:
+    """Value rows cost 1, value-and-gradient rows GRADIENT_COST; what fits is evaluated, the
+    record has one entry per evaluation counted, and the budget is never exceeded."""
+    f = _kinked()
+    objective = BudgetedObjective(f, 2, budget, gradient_fn=f.value_and_gradient)
+    rng = np.random.default_rng(budget)
+    value_rows = 0
+    for gradient, n in batches:
+        X = rng.uniform(-1, 1, (n, 2))
+        before = objective.evaluations
+        try:
+            if gradient:
+                objective.value_and_gradient(X)
+            else:
+                objective(X)
+        except BudgetExhausted:
+            pass
+        spent = objective.evaluations - before
+        cost = GRADIENT_COST if gradient else 1
+        assert spent % cost == 0 and spent // cost <= n
+        # rows are cut only when they do not fit whole
+        assert spent // cost == n or objective.remaining < cost
+        value_rows += 0 if gradient else spent
+    assert objective.evaluations <= budget
+    assert objective.evaluations == f.gradient_rows * GRADIENT_COST + value_rows
+    assert objective.values.size == objective.evaluations
+
+
 def test_value_and_gradient_output_is_checked() -> None:
     def bad(X: np.ndarray) -> GradientValues:
         n = len(X)
