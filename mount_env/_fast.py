@@ -146,6 +146,11 @@ def one_design(
         peaks,
         force_peaks,
         q,
+        None,
+        None,
+        None,
+        None,
+        None,
         1,
     )
     finite = True

@@ -164,14 +164,20 @@ def parse_optimizer_list(text: str, flag: str = "--optimizers") -> list[tuple[st
     return [_parse_item(item, flag) for item in items]
 
 
-def _usable_optimizers() -> list[str]:
-    """Every registered optimiser that can run; broken plugins are skipped with a warning."""
+def _usable_optimizers(env: bool = False) -> list[str]:
+    """Every registered optimiser that can run; broken plugins are skipped with a warning.
+
+    ``env``: for an environment target, without the gradient optimisers (an environment offers
+    no gradients; they run on problems).
+    """
     import optimizers
 
     names = []
     for name, info in optimizers.available().items():
         if getattr(info, "broken", False):
             print(f"warning: skipping broken optimiser {name!r}: {info.status}", file=sys.stderr)
+            continue
+        if env and info.kind == "gradient":
             continue
         names.append(name)
     return names
@@ -206,6 +212,12 @@ def resolve_optimizers(
             cls = optimizers.get(name)
         except (optimizers.PluginError, KeyError, ValueError) as error:
             raise ValueError(f"{flag}: optimiser {name!r} cannot be used: {error}") from None
+        if env_id and cls.kind == "gradient":
+            raise ValueError(
+                f"{flag}: optimiser {name!r} is of kind 'gradient' and needs a problem's exact "
+                f"gradients, which the environment {env_id!r} does not offer; run it on a "
+                "problem (--problem NAME, or the suite)"
+            )
         try:
             cls.resolve_options(options, dim=dim, budget=budget)
         except (TypeError, ValueError) as error:
@@ -713,7 +725,7 @@ def _problem_section(
     easy = random_design_median("", problem=problem_name)
     target = None if best_known is None else best_known * (1.0 + TARGET_MARGIN)
     rows = summarize(records, -math.inf if target is None else target)
-    table = markdown_table(rows, target, symbol, unit, feasible_column=True)
+    table = markdown_table(rows, target, symbol, unit, feasible_column=True, wall_time_column=True)
     if best_known is None:
         reference = (
             f"- best known {symbol}: none, and no run found a feasible design: no target "
@@ -739,7 +751,9 @@ def _problem_section(
         'found no feasible design counts as +inf ("feasible" is the share of runs that found '
         f"one); the p-value is the two-sided Mann–Whitney rank-sum test of each optimiser's "
         f"best {symbol} against the best optimiser's",
-        "- wall times are in `../timings.md` (not committed)",
+        "- median wall time / run: on the machine that made the table (its provenance below), "
+        "each run's optimisation alone; not reproducible, so it is not in `results.csv` and "
+        "`--verify` does not compare it (`../timings.md` has the totals)",
         "",
         table,
         "![convergence](convergence.png)",
@@ -1043,7 +1057,7 @@ def _optimizer_list(
     text: str | None, env_id: str, budget: int, problem: str = ""
 ) -> tuple[str, ...]:
     if text is None:
-        configs: list[Any] = _usable_optimizers()
+        configs: list[Any] = _usable_optimizers(env=bool(env_id))
     else:
         configs = parse_optimizer_list(text)
     return tuple(
