@@ -28,9 +28,10 @@ share mark a kink (two peak instants tie, a mode crossing): such entries are ski
 derivative there is one side's."""
 TOLERANCE = 1e-6
 """The issue's bound on the relative error against a central difference."""
-ROUNDING = 16
-"""The difference's own rounding, in ε·|F|/h: the values round at a few ε (the peak search, the
-eigensolver) and the extrapolated difference amplifies that by about 1.5."""
+ROUNDING = 64
+"""The difference's own rounding, in ε·|F|/h: the values round at up to ~20 ε (a peak sums a
+dozen harmonics before its square root; the eigensolver) and the extrapolated difference
+amplifies that by 3."""
 
 
 def _step(space: DesignSpace, design: np.ndarray, j: int) -> float:
@@ -90,7 +91,15 @@ def _compare(space: DesignSpace, designs: np.ndarray, engine: object) -> int:
             # A difference cannot resolve better than its own rounding, a few ε·|F|/h with |F|
             # the design's largest value of the field (an eigensolver rounds at ε·ω²_max, a
             # share at ε of its column's sum of 1).
-            size = np.abs(here).reshape(here.shape[0], -1).max(axis=-1).reshape(shape)
+            size = np.abs(here).reshape(here.shape[0], -1).max(axis=-1)
+            frequencies = ev.natural_frequencies_hz
+            if field == "modal_energy":  # eigenvectors round at ε·ω²_max / (the closest gap)
+                size = size / _closest_gap(frequencies)
+            if field == "static_deflection_m":  # K q_s = load rounds at ε·cond(K) ~ ε·ω²_max/ω²_min
+                size = size * (frequencies[:, -1] / frequencies[:, 0]) ** 2
+            size = size.reshape(shape)
+            if field == "natural_frequencies_hz":  # ω² rounds at ε·ω²_max: f_r at ε f_max²/2f_r
+                size = size**2 / (2.0 * here)
             rounding = ROUNDING * np.finfo(float).eps * size / step
             allowed = TOLERANCE * np.maximum(np.abs(central), floor) + rounding
             error = np.abs(jac - central) / allowed
@@ -100,6 +109,12 @@ def _compare(space: DesignSpace, designs: np.ndarray, engine: object) -> int:
             )
             compared += int(ok.sum())
     return compared
+
+
+def _closest_gap(frequencies: np.ndarray) -> np.ndarray:
+    """The smallest gap between two modes' ω², as a share of the largest ω², per row."""
+    squared = np.sort(frequencies**2, axis=-1)
+    return np.diff(squared, axis=-1).min(axis=-1) / squared[:, -1]
 
 
 def _rows(problem: problems.Problem, designs: np.ndarray) -> tuple[np.ndarray, list]:
