@@ -620,7 +620,8 @@ def one_design(
     dD_i/dx (n_m, dim), dP_i/dx (n_m, dim)), the last three then written too
     (:func:`stiffness_derivatives`, :func:`peak_gradient`); the values' arithmetic is the same.
     numba prunes the ``is None`` branches when it compiles a value run, so that run carries no
-    gradient code (with the code in and a flag, the value path was ~5 % slower).
+    gradient code (with the code in and a flag, the value path was about 8 % slower than before
+    the gradient; this way within about 4 %).
     A singular impedance matrix gives NaN peaks and Q; the caller reports it.
     """
     maps, local, augmented, harmonics, d, g, _, wide, inverse, d_local, work = scratch
