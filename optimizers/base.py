@@ -50,9 +50,9 @@ __all__ = [
 #: ``value_and_gradient`` method, such as a :class:`~mount_env.problems.Problem`, offers).
 KINDS = ("population", "sequential", "rl", "gradient")
 
-#: What one value-and-gradient evaluation of one design costs, in value evaluations of the budget.
-#: A provisional 4 (issue 20's target for the kernel's cost ratio); the integrator sets it to the
-#: ratio measured by benchmarks/bench_eval.py, rounded up.
+#: What one value-and-gradient evaluation of one design costs, in value evaluations of the budget:
+#: the larger measured cost ratio of benchmarks/bench_eval.py (gradient_over_value_time_ratio_*:
+#: ×3.3 on paper, ×2.8 on i4-car, benchmarks/last_run.json), rounded up.
 GRADIENT_COST = 4
 
 #: Points may stray this far outside [-1, 1] (round-off) before the budget wrapper rejects them.
