@@ -247,7 +247,8 @@ def test_every_command_of_the_manual_works_as_written(name, command, monkeypatch
         from mount_env import __main__ as cli
 
         assert cli.main(words[2:]) == 0
-        assert "µm" in capsys.readouterr().out
+        shown = {"evaluate": "µm", "sensitivity": "largest effects on the value"}[words[2]]
+        assert shown in capsys.readouterr().out
         return
     _parse_as_the_script_does(ROOT / words[0], words[1:], monkeypatch)
 
