@@ -81,3 +81,29 @@ def test_constructed_kkt_points_are_found_and_a_common_slope_breaks_them(seed, n
     slope *= 2.0 * np.linalg.norm(grads, axis=1).max() / np.linalg.norm(slope)
     tilted = kkt_residual(x, pieces, grads + slope, np.zeros(0), np.zeros((0, dim)))
     assert tilted.residual > CERTIFIED_RESIDUAL  # every piece now descends along −slope
+
+
+def test_polish_reaches_a_certified_optimum_of_the_paper_problem():
+    from mount_env import problems
+    from mount_env.problems.certify import certify, polish
+
+    problem = problems.get("paper")
+    start = problem.space.to_normalized(np.array(problem.best_known.design))
+    polished = polish(problem, start)
+    assert polished.feasible and polished.value <= problem.best_known.value * (1 + 1e-12)
+    report = certify(problem, np.array(polished.design))
+    assert report.certified, report
+    # from elsewhere the polish descends: a random start ends far lower and still feasible
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-0.5, 0.5, problem.dim)
+    before = float(problem.evaluate(problem.space.to_physical(x)).value[0])
+    after = polish(problem, x, rounds=5)
+    assert after.feasible and after.value < 0.9 * before
+    assert polish(problem, x, rounds=5) == after  # deterministic
+
+
+def test_distinct_optima_groups_values_within_the_tolerance():
+    from mount_env.problems.certify import distinct_optima
+
+    assert distinct_optima([1.0, 1.00001, 1.2, 1.20001, 1.5]) == 3
+    assert distinct_optima([]) == 0

@@ -17,7 +17,8 @@ descent direction exists. Nothing here depends on how the design was found.
 
 "Active" is decided with explicit tolerances (a piece within ``piece_tol`` of the largest, a
 constraint within ``constraint_tol`` of zero, a variable within ``bound_tol`` of a bound), since
-a numerical optimum meets its active set only to rounding.
+a numerical optimum meets its active set only approximately: the pieces of a CMA-ES or SLSQP
+optimum tie to about 1e-5 relative, and :func:`polish` keeps every g at about −1e-5.
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ def kkt_residual(
     constraints: np.ndarray,
     constraints_jacobian: np.ndarray,
     *,
-    piece_tol: float = 1e-6,
-    constraint_tol: float = 1e-6,
+    piece_tol: float = 1e-4,
+    constraint_tol: float = 1e-4,
     bound_tol: float = 1e-9,
 ) -> KKTReport:
     """The KKT certificate of the design ``x`` (dim,) in [-1, 1]^dim.
@@ -122,3 +123,152 @@ def kkt_residual(
         piece_multipliers=tuple(float(v) for v in mu),
         constraint_multipliers=tuple(float(v) for v in lam),
     )
+
+
+def certify(problem, design: np.ndarray) -> KKTReport:
+    """The KKT certificate of a problem's physical ``design`` (dim,), from its exact gradients
+    on the normalised box (:meth:`Problem.value_and_gradient`)."""
+    x = problem.space.to_normalized(np.asarray(design, dtype=float))
+    out = problem.value_and_gradient(x[None, :])
+    return kkt_residual(
+        x,
+        out.pieces[0],
+        out.pieces_jacobian[0],
+        out.constraint_pieces[0],
+        out.constraint_pieces_jacobian[0],
+    )
+
+
+@dataclass(frozen=True)
+class Polished:
+    """A local solve of the epigraph form from one start."""
+
+    design: tuple[float, ...]
+    """The physical design reached."""
+    value: float
+    feasible: bool
+    message: str
+    """SciPy's message."""
+
+
+POLISH_MARGIN = 1e-5
+"""The polish asks every g ≤ −this (g is relative, of order one at its limit), so that the
+point a round stops at, converged or not, is feasible: SLSQP's iterates meet their constraints
+only to about 1e-6."""
+
+
+def _local_solve(problem, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, iterations: int):
+    """One SLSQP solve of the epigraph form from ``x0`` within [lower, upper] (normalised)."""
+    from scipy.optimize import minimize
+
+    dim = problem.dim
+    cache: dict[bytes, object] = {}
+
+    def at(x: np.ndarray):
+        x = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = problem.value_and_gradient(x[None, :])
+        return cache[key]
+
+    start = at(x0)
+    ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
+
+    def ineq(z: np.ndarray) -> np.ndarray:
+        out = at(z[:dim])
+        return np.concatenate(
+            [z[dim] - out.pieces[0] / ref, -out.constraint_pieces[0] - POLISH_MARGIN]
+        )
+
+    def ineq_jac(z: np.ndarray) -> np.ndarray:
+        out = at(z[:dim])
+        dp = np.nan_to_num(out.pieces_jacobian[0], nan=0.0) / ref
+        dg = np.nan_to_num(out.constraint_pieces_jacobian[0], nan=0.0)
+        top = np.column_stack([-dp, np.ones(len(dp))])
+        bottom = np.column_stack([-dg, np.zeros(len(dg))])
+        return np.vstack([top, bottom])
+
+    e_t = np.zeros(dim + 1)
+    e_t[dim] = 1.0
+    result = minimize(
+        lambda z: float(z[-1]),
+        np.append(x0, float(start.value[0]) / ref),
+        jac=lambda z: e_t,
+        method="SLSQP",
+        bounds=[(float(lo), float(hi)) for lo, hi in zip(lower, upper, strict=True)]
+        + [(None, None)],
+        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
+        options={"maxiter": iterations, "ftol": 1e-14},
+    )
+    return np.clip(result.x[:dim], lower, upper), str(result.message)
+
+
+POLISH_RADIUS = 1.0
+"""Half-width of the first round's box around its start (normalised units): the whole box, a
+plain SLSQP solve, which converges where the problem is benign (``paper``); where SLSQP's first
+steps (with an identity Hessian) leap away and fail, the later rounds' smaller boxes hold it."""
+
+
+def polish(
+    problem,
+    x0: np.ndarray,
+    *,
+    rounds: int = 40,
+    iterations: int = 100,
+    radius: float = POLISH_RADIUS,
+) -> Polished:
+    """The local optimum a normalised start ``x0`` leads to: a trust region of SciPy's SLSQP
+    on the epigraph form with the exact jacobians. Each round solves within a box of half-width
+    r around the best design so far; a round that ends feasible and better is taken (and r
+    doubled, up to 1), any other round is discarded (and r divided by 4). It stops after
+    ``rounds`` rounds, when r falls below 1e-4, or when a taken round gains less than 1e-10
+    relative. From an infeasible start a round is taken when it lowers the penalised value.
+
+    Deterministic (no randomness). A start where a jacobian is undefined (NaN) is returned as
+    it is.
+    """
+    x = np.clip(np.asarray(x0, dtype=float), -1.0, 1.0)
+    start = problem.value_and_gradient(x[None, :])
+    best = problem.evaluate(problem.space.to_physical(x))
+    if np.isnan(start.pieces_jacobian).any() or np.isnan(start.constraint_pieces_jacobian).any():
+        return Polished(
+            tuple(problem.space.to_physical(x).tolist()),
+            float(best.value[0]),
+            bool(best.feasible[0]),
+            "undefined derivative at the start",
+        )
+    message, r = "", radius
+    for _ in range(rounds):
+        lower, upper = np.maximum(x - r, -1.0), np.minimum(x + r, 1.0)
+        end, message = _local_solve(problem, x, lower, upper, iterations)
+        ev = problem.evaluate(problem.space.to_physical(end))
+        if best.feasible[0]:
+            better = bool(ev.feasible[0]) and ev.value[0] < best.value[0]
+        else:  # from an infeasible start: first reach the feasible set, then improve
+            better = bool(ev.feasible[0]) or ev.penalized[0] < best.penalized[0]
+        if not better:
+            r /= 4.0
+            if r < 1e-4:
+                break
+            continue
+        gain = (best.value[0] - ev.value[0]) / abs(best.value[0])
+        x, best, r = end, ev, min(2.0 * r, 1.0)
+        if best.feasible[0] and gain < 1e-10:
+            break
+    return Polished(
+        tuple(problem.space.to_physical(x).tolist()),
+        float(best.value[0]),
+        bool(best.feasible[0]),
+        message,
+    )
+
+
+def distinct_optima(values: list[float], rtol: float = 1e-4) -> int:
+    """How many distinct values (local optima) a sorted-or-not list holds: values within
+    ``rtol`` relative of the smallest of their group count once."""
+    count, anchor = 0, None
+    for value in sorted(values):
+        if anchor is None or value > anchor * (1.0 + rtol):
+            count, anchor = count + 1, value
+    return count
