@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,6 +97,10 @@ SCRIPT = "python experiments/best_known.py"
 SCRATCH_OUT = default_out("best_known")
 """Where the new runs of a search go when the best-known file holds committed results."""
 DEFAULT_STARTS = 8
+DEFAULT_GRADIENT_STARTS = 4
+"""Uniform random starts (seeded by :data:`GRADIENT_SEED`) polished by the gradient method, besides
+the CMA-ES starts, each of which is polished too."""
+GRADIENT_SEED = 20261217
 ENV_BUDGET = 40_000
 """Evaluations per start on an environment (the paper's: all 8 starts agree to 0.0014 µm)."""
 BUDGETS: dict[str, int] = {
@@ -165,10 +170,18 @@ class Target:
             return JobSpec(OPTIMIZER, seed, self.budget, self.env_id, version, dict(OPTIONS))
         return JobSpec(OPTIMIZER, seed, self.budget, "", version, dict(OPTIONS), problem=self.name)
 
-    def command(self, starts: int) -> str:
+    def command(self, starts: int, gradient_starts: int = DEFAULT_GRADIENT_STARTS) -> str:
         """The command that computes this entry alone (execution flags do not change it)."""
         what = f"--env {self.env_id}" if self.env_id else f"--problem {self.name}"
-        return f"{SCRIPT} {what} --budget {self.budget} --starts {starts}"
+        return (
+            f"{SCRIPT} {what} --budget {self.budget} --starts {starts} "
+            f"--gradient-starts {gradient_starts}"
+        )
+
+    @property
+    def problem_name(self) -> str:
+        """The problem whose physics the entry is (``paper`` for the paper's environment)."""
+        return ENV_PROBLEMS.get(self.env_id, self.name) if self.env_id else self.name
 
 
 @dataclass(frozen=True)
@@ -190,6 +203,11 @@ class BestKnownSettings:
     update: bool = False
     """Allow writing into a committed best-known file (``--update``)."""
     job_timeout: float = DEFAULT_JOB_TIMEOUT_S
+    gradient_starts: int = DEFAULT_GRADIENT_STARTS
+    """Random starts polished by the gradient method besides the CMA-ES starts (0: none)."""
+    polish_only: bool = False
+    """``--polish-only``: run no CMA-ES start; polish each stored entry's design (and the
+    gradient starts) and keep the better."""
 
     @property
     def report_path(self) -> Path:
@@ -319,6 +337,135 @@ def _env_entry(target: Target, starts: int, records: list[dict]) -> dict:
     }
 
 
+# --- the gradient polish and the certificate ----------------------------------------------------
+
+POLISH_METHOD = (
+    "slsqp on the epigraph form with exact gradients, a trust region "
+    "(mount_env.problems.certify.polish)"
+)
+
+
+def _polish_job(name: str, x0: list[float]) -> dict[str, Any]:
+    """One polish, in a worker process (the problem by name, so plugins work too)."""
+    from mount_env import problems
+    from mount_env.problems.certify import polish
+
+    result = polish(problems.get(name), np.asarray(x0, dtype=float))
+    return {"design": list(result.design), "value": result.value, "feasible": result.feasible}
+
+
+def _piece_labels(problem: Any) -> list[str]:
+    labels = problem.scenario_labels or tuple(
+        f"scenario {s}" for s in range(len(problem.scenarios))
+    )
+    return [f"{label}, mount {i + 1}" for label in labels for i in range(problem.space.n_mounts)]
+
+
+def polish_starts(
+    name: str,
+    records: list[dict[str, Any]],
+    gradient_starts: int,
+    workers: int = 1,
+    designs: list[list[float]] | None = None,
+) -> dict[str, Any]:
+    """Every CMA-ES start's best design (or the physical ``designs`` given instead) and
+    ``gradient_starts`` seeded uniform starts, each polished by
+    :func:`mount_env.problems.certify.polish`; the best feasible end with its KKT certificate
+    and how the ends agree (None for ``best`` when no end is feasible)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mount_env import problems
+    from mount_env.problems.certify import certify, distinct_optima
+
+    problem = problems.get(name)
+    rng = np.random.default_rng(GRADIENT_SEED)
+    starts = [list(map(float, r["best_x"])) for r in sorted(records, key=lambda r: r["seed"])]
+    if designs is not None:
+        starts = [problem.space.to_normalized(np.asarray(d, dtype=float)).tolist() for d in designs]
+    starts += rng.uniform(-1.0, 1.0, (gradient_starts, problem.dim)).tolist()
+    if workers > 1 and len(starts) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            ends = list(pool.map(_polish_job, [name] * len(starts), starts))
+    else:
+        ends = [_polish_job(name, x0) for x0 in starts]
+    feasible = [e for e in ends if e["feasible"]]
+    out: dict[str, Any] = {
+        "method": POLISH_METHOD,
+        "cmaes_starts": len(records),
+        "gradient_starts": gradient_starts,
+        "gradient_seed": GRADIENT_SEED,
+        "feasible_ends": len(feasible),
+        "values": sorted(e["value"] for e in feasible),
+        "best": None,
+    }
+    if not feasible:
+        return out
+    best = min(feasible, key=lambda e: e["value"])
+    report = certify(problem, np.asarray(best["design"]))
+    labels = _piece_labels(problem)
+    names = [
+        f"{label}: {c}"
+        for label in (
+            problem.scenario_labels or [f"scenario {s}" for s in range(len(problem.scenarios))]
+        )
+        for c in problem.constraint_names
+    ]
+    out["best"] = best
+    out["starts_within_1pct"] = sum(e["value"] <= best["value"] * 1.01 for e in feasible)
+    out["distinct_local_optima"] = distinct_optima([e["value"] for e in feasible])
+    out["certificate"] = {
+        "kkt_residual": report.residual,
+        "certified": report.certified,
+        "active_pieces": [labels[i] for i in report.active_pieces],
+        "active_constraints": [names[i] for i in report.active_constraints],
+        "active_bounds": [problem.space.names[i] for i in report.active_bounds],
+    }
+    return out
+
+
+def _with_polish(entry: dict[str, Any], polished: dict[str, Any], key: str) -> dict[str, Any]:
+    """The entry with the polish recorded, and its design replaced where the polish is better."""
+    entry = {**entry, "polish": {k: v for k, v in polished.items() if k != "best"}}
+    best = polished.get("best")
+    if best is not None and best["value"] < entry[key]:
+        entry[key], entry["design"] = best["value"], best["design"]
+        entry["optimizer"] = entry["optimizer"] + ", then polished (see polish)"
+    return entry
+
+
+def _polish_only(target: Target, out: Path, settings: BestKnownSettings, protected: bool) -> str:
+    """``--polish-only`` for one target: its stored design and the gradient starts polished; the
+    entry gains the polish record (and the polished design when that is better)."""
+    entries = _checked_out(out)
+    old = entries.get(target.name)
+    if not isinstance(old, dict) or old.get("design") is None:
+        return f"{target.name}: no stored entry to polish (run the search without --polish-only)"
+    key = "D_um" if target.env_id else "value"
+    polished = polish_starts(
+        target.problem_name, [], settings.gradient_starts, settings.workers, [old["design"]]
+    )
+    entry = _with_polish(old, polished, key)
+    entry["polish"]["started_from"] = "the stored best-known design, then the gradient starts"
+    entry["polish"]["command"] = (
+        f"{SCRIPT} {'--env ' + target.env_id if target.env_id else '--problem ' + target.name} "
+        f"--polish-only --gradient-starts {settings.gradient_starts}"
+    )
+    entry["provenance"] = result_provenance()
+    certificate = polished.get("certificate") or {}
+    line = (
+        f"{target.name}: {old[key]:.6g} -> {entry[key]:.6g}; KKT residual "
+        f"{certificate.get('kkt_residual', float('nan')):.2g} "
+        f"({'certified' if certificate.get('certified') else 'NOT certified'}), "
+        f"{polished.get('starts_within_1pct', 0)}/{polished['feasible_ends']} ends within 1 %, "
+        f"{polished.get('distinct_local_optima', 0)} distinct optima"
+    )
+    if protected and not settings.update:
+        return line + f"; not written: {out} holds committed results (pass --update to store it)"
+    entries[target.name] = entry
+    atomic_write_text(out, json.dumps(entries, indent=2) + "\n")
+    return line
+
+
 def _checked_out(path: Path) -> dict[str, Any]:
     """The existing entries of ``--out`` (a JSON file), or the ValueError naming the flag."""
     if Path(path).is_dir():
@@ -405,6 +552,9 @@ def run(settings: BestKnownSettings) -> list[str]:
         if fresh and store.path.exists():
             store.path.unlink()  # once, not per target; a committed store is never deleted
         for target in settings.targets:
+            if settings.polish_only:
+                lines.append(_polish_only(target, out, settings, protected))
+                continue
             specs = [target.spec(seed, version) for seed in range(settings.starts)]
             if protected and not fresh:
                 have = store.load()
@@ -414,26 +564,44 @@ def run(settings: BestKnownSettings) -> list[str]:
             report = execute_in(store, specs, description=f"best known {target.name}", **execution)
             records = list(report.records)
             entries = _checked_out(out)  # re-read: keep every other entry
+            polished = polish_starts(
+                target.problem_name, records, settings.gradient_starts, settings.workers
+            )
             if target.env_id:
                 entry = _env_entry(target, settings.starts, records)
+                entry = _with_polish(entry, polished, "D_um")
+                entry["command"] = target.command(settings.starts, settings.gradient_starts)
                 best = min(records, key=lambda r: r["best_value"])
                 line = (
-                    f"best known D on {target.env_id}: {entry['D_um']:.4f} µm (seed {best['seed']})"
+                    f"best known D on {target.env_id}: {entry['D_um']:.4f} µm (CMA-ES seed "
+                    f"{best['seed']}: {best['best_value']:.4f})"
                 )
                 unit = "µm"
             else:
                 unit = problems.get(target.name).unit
                 entry = _problem_entry(target, unit, settings.starts, records)
-                if entry is None:
+                if entry is None and polished.get("best") is None:
                     lines.append(f"{target.name}: no start found a feasible design")
                     continue
-                best = min(
-                    (r for r in records if r["feasible_found"]), key=lambda r: r["best_value"]
+                if entry is None:  # only a polished start is feasible
+                    entry = {"value": math.inf, "unit": unit, "design": None, "optimizer": "cmaes"}
+                entry = _with_polish(entry, polished, "value")
+                entry["command"] = target.command(settings.starts, settings.gradient_starts)
+                cmaes_best = min(
+                    (r["best_value"] for r in records if r["feasible_found"]), default=math.inf
                 )
                 line = (
                     f"best known on {target.name}: {entry['value']:.6g} {unit} "
-                    f"(seed {best['seed']}; {entry['feasible_starts']}/{len(records)} starts "
-                    f"feasible, worst {entry['agreement']['worst']:.6g})"
+                    f"({entry.get('feasible_starts', 0)}/{len(records)} CMA-ES starts feasible, "
+                    f"best {cmaes_best:.6g})"
+                )
+            certificate = entry["polish"].get("certificate")
+            if certificate is not None:
+                line += (
+                    f"; polished: KKT residual {certificate['kkt_residual']:.2g} "
+                    f"({'certified' if certificate['certified'] else 'NOT certified'}), "
+                    f"{entry['polish']['starts_within_1pct']}/{entry['polish']['feasible_ends']} "
+                    f"ends within 1 %, {entry['polish']['distinct_local_optima']} distinct optima"
                 )
             write, note = _verdict(
                 target.name, entries.get(target.name), entry, unit, settings.force
@@ -559,6 +727,19 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         help=f"independent seeded starts (default {DEFAULT_STARTS})",
     )
     parser.add_argument(
+        "--polish-only",
+        action="store_true",
+        help="run no CMA-ES start: polish each stored entry's design and the gradient starts "
+        "by the gradient method, and record the polish and its KKT certificate in the entry",
+    )
+    parser.add_argument(
+        "--gradient-starts",
+        type=int,
+        default=None,
+        help="uniform random starts polished by the gradient method besides the CMA-ES starts, "
+        f"each of which is polished too (default {DEFAULT_GRADIENT_STARTS}; 0: none)",
+    )
+    parser.add_argument(
         "--out",
         type=out_path,
         default=BEST_KNOWN_PATH,
@@ -601,6 +782,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
             "--problem": args.problem or None,
             "--budget": args.budget,
             "--starts": args.starts,
+            "--gradient-starts": args.gradient_starts,
             "--report": args.report or None,
         }
         given = [flag for flag, value in chosen.items() if value is not None]
@@ -611,7 +793,14 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         return VerifyBestKnown(Path(args.out))
     budget = None if args.budget is None else positive_flag("--budget", args.budget)
     starts = positive_flag("--starts", DEFAULT_STARTS if args.starts is None else args.starts)
+    gradient_starts = (
+        DEFAULT_GRADIENT_STARTS if args.gradient_starts is None else args.gradient_starts
+    )
+    if gradient_starts < 0:
+        raise ValueError(f"--gradient-starts must be an integer >= 0, got {gradient_starts}")
     return BestKnownSettings(
+        gradient_starts=gradient_starts,
+        polish_only=args.polish_only,
         targets=_targets(args.env, list(args.problem), budget),
         starts=starts,
         out=args.out,
