@@ -211,6 +211,7 @@ def test_the_manual_documents_every_car_problem():
 # --- the best-known search ----------------------------------------------------------------------
 
 
+@pytest.mark.slow  # tests/test_best_known_lib.py runs the same search on tiny problems
 def test_best_known_on_a_problem_writes_an_entry_the_problem_reads(tmp_path, capsys):
     from mount_env.problems.suite import _best_known
 
@@ -218,10 +219,11 @@ def test_best_known_on_a_problem_writes_an_entry_the_problem_reads(tmp_path, cap
     from mount_env.benchmark import best_known as script
 
     flags = ["--problem", "i4-car", "--budget", "2000", "--starts", "2", "--workers", "1"]
+    flags += ["--gradient-starts", "0"]
     assert script.main([*flags, "--no-progress", "--out", str(out)]) == 0
     entry = json.loads(out.read_text(encoding="utf-8"))["i4-car"]
     assert entry["starts"] == 2 and len(entry["all_starts_value"]) == entry["feasible_starts"]
-    assert entry["value"] == min(entry["all_starts_value"])
+    assert entry["value"] <= min(entry["all_starts_value"])  # the polish only improves
     best = _best_known("i4-car", out)
     problem = problems.get("i4-car")
     result = problem.evaluate(np.array(best.design))

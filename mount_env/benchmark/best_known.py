@@ -346,12 +346,25 @@ POLISH_METHOD = (
 
 
 def _polish_job(name: str, x0: list[float]) -> dict[str, Any]:
-    """One polish, in a worker process (the problem by name, so plugins work too)."""
+    """One polish, in a worker process (the problem by name, so plugins work too). An end with a
+    rigid-body mode in any scenario (mounts near a line or a point, a mechanism whose neighbours
+    the model may refuse to resolve) is not admissible as a best known: it counts as infeasible."""
     from mount_env import problems
     from mount_env.problems.certify import polish
+    from mount_env.response import rigid_body_modes
 
-    result = polish(problems.get(name), np.asarray(x0, dtype=float))
-    return {"design": list(result.design), "value": result.value, "feasible": result.feasible}
+    problem = problems.get(name)
+    result = polish(problem, np.asarray(x0, dtype=float))
+    design = np.asarray(result.design)
+    try:
+        rigid = any(
+            bool(np.any(rigid_body_modes(design, e, space=problem.space)))
+            for e in problem.scenarios
+        )
+    except ValueError:  # frequencies the model does not resolve: a near-mechanism
+        rigid = True
+    feasible = result.feasible and not rigid
+    return {"design": list(result.design), "value": result.value, "feasible": feasible}
 
 
 def _piece_labels(problem: Any) -> list[str]:
