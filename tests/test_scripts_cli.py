@@ -205,8 +205,12 @@ def test_best_known_writes_and_keeps_other_environments(tmp_path):
     entries = json.loads(out.read_text())
     assert entries["elsewhere/Env-v0"] == other["elsewhere/Env-v0"]
     entry = entries["mount_env/EngineMount-v0"]
-    assert entry["D_um"] == min(entry["all_starts_D_um"]) and len(entry["all_starts_D_um"]) == 2
-    assert entry["command"].endswith(f"--env {comparison.DEFAULT_ENV} --budget 60 --starts 2")
+    assert len(entry["all_starts_D_um"]) == 2
+    # the best of the CMA-ES starts and of their polished ends (the polish only improves)
+    assert entry["D_um"] == min(*entry["all_starts_D_um"], *entry["polish"]["values"])
+    assert entry["command"].endswith(
+        f"--env {comparison.DEFAULT_ENV} --budget 60 --starts 2 --gradient-starts 4"
+    )
     assert f"{entry['D_um']:.4f} µm" in stdout
     assert len((tmp_path / "best_known_runs.jsonl").read_text().splitlines()) == 2
 
