@@ -24,7 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = "mount_env/EngineMount-v0"
 OPTIMIZER = bk.OPTIMIZER
 ENTRY_KEYS = {
-    "polish",
     "value",
     "unit",
     "design",
@@ -40,7 +39,7 @@ ENTRY_KEYS = {
     "provenance",
 }
 """The documented format of a problem's entry in mount_env/problems/data/best_known.json."""
-QUIET = ["--workers", "1", "--no-progress"]
+QUIET = ["--workers", "1", "--no-progress", "--no-polish"]  # polish: tests/test_scripts_cli.py
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:
@@ -153,16 +152,10 @@ def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scr
         assert again.value[0] == pytest.approx(entry["value"], rel=1e-12)
         assert again.feasible[0]
         mine = [r for r in records if r["problem"] == name]
-        searched = min(r["best_value"] for r in mine if r["feasible_found"])
-        # the best of the CMA-ES starts and of their polished ends (the polish only improves)
-        polished = entry["polish"]
-        assert polished["cmaes_starts"] == 2 and polished["gradient_starts"] == 4
-        assert entry["value"] == min(searched, *polished["values"]) <= searched
-        assert polished["certificate"]["kkt_residual"] >= 0.0
+        assert entry["value"] == min(r["best_value"] for r in mine if r["feasible_found"])
         assert entry["budget_per_start"] == 120 and entry["starts"] == 2
         assert entry["command"] == (
-            f"python experiments/best_known.py --problem {name} --budget 120 --starts 2 "
-            "--gradient-starts 4"
+            f"python experiments/best_known.py --problem {name} --budget 120 --starts 2 --no-polish"
         )
         argv = [*flags, *QUIET, "--out", str(out)]
         assert_record(entry["provenance"], "python experiments/best_known.py " + shlex.join(argv))
@@ -176,9 +169,10 @@ def test_a_tiny_search_writes_entries_that_re_evaluate_and_resumes(tmp_path, scr
     assert code == 0 and stderr.count("1 run(s) executed, 2 skipped") == 2, stderr
     assert len(store.read_text().splitlines()) == 6
     # the entry changes only if the third start beat the first two; --force takes the search's
-    # (the polish is deterministic: the first two starts' ends are as before)
-    now = json.loads(out.read_text())["loose-a"]
-    assert (now["starts"] == 3) == (now["value"] < entries["loose-a"]["value"])
+    runs = [json.loads(line) for line in store.read_text().splitlines()]
+    third = next(r for r in runs if r["problem"] == "loose-a" and r["seed"] == 2)
+    better = third["feasible_found"] and third["best_value"] < entries["loose-a"]["value"]
+    assert json.loads(out.read_text())["loose-a"]["starts"] == (3 if better else 2)
     code, stdout, stderr = _main([*more, *QUIET, "--force", "--out", str(out)])
     assert code == 0 and json.loads(out.read_text())["loose-a"]["starts"] == 3, stderr
     # --fresh starts over once, not once per problem: both problems' runs stay.

@@ -25,15 +25,31 @@ def _load(folder: Path):
         return manager.overview, manager.load(monotonic=True)
 
 
-def test_the_committed_suite_exports_and_every_run_reads_back(tmp_path):
-    records = [json.loads(line) for line in (ROOT / "results/suite/runs.jsonl").open()]
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """A small comparison (runs.jsonl is git-ignored, so the committed suite's runs are not in
+    a clone): two optimisers, three seeds, on a constrained problem, exported as it runs."""
+    tmp = tmp_path_factory.mktemp("ioh")
+    out, export = tmp / "run", tmp / "ioh"
+    command = [
+        sys.executable, str(COMPARE), "--problem", "paper-admissible", "--optimizers",
+        "random,cmaes", "--budget", "40", "--seeds", "3", "--no-progress", "--out", str(out),
+        "--export", "ioh", str(export),
+    ]  # fmt: skip
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out, export, result
+
+
+def test_every_run_reads_back_with_its_evaluations_and_best(small_run, tmp_path):
+    out, _, _ = small_run
+    records = [json.loads(line) for line in (out / "runs.jsonl").open()]
     ioh.export(records, tmp_path)
     overview, data = _load(tmp_path)
-    assert len(overview) == len(records)
+    assert len(overview) == len(records) == 6
     by_run = {}
     for row in data.iter_rows(named=True):
         by_run.setdefault(row["data_id"], []).append(row)
-    checked = 0
     for row in overview.iter_rows(named=True):
         matches = [
             r
@@ -42,7 +58,7 @@ def test_the_committed_suite_exports_and_every_run_reads_back(tmp_path):
             and (r["problem"] or r["env_id"]) == row["function_name"]
             and len(r["best_x"]) == row["dimension"]
         ]
-        assert len(matches) == 5  # seeds 0-4 of that optimiser on that problem
+        assert len(matches) == 3  # seeds 0-2 of that optimiser on that problem
         matches.sort(key=lambda r: r["seed"])
         record = matches[row["run_id"] - 1]  # runs are written in seed order
         assert row["evals"] == record["evaluations"]
@@ -56,23 +72,14 @@ def test_the_committed_suite_exports_and_every_run_reads_back(tmp_path):
             assert lines[-1]["evaluations"] == reached
         else:
             assert best == np.inf and row["best_y"] is None
-        checked += 1
-    assert checked == len(records)
 
 
-def test_compare_py_exports_what_it_ran(tmp_path):
-    out, export = tmp_path / "run", tmp_path / "ioh"
-    command = [
-        sys.executable, str(COMPARE), "--problem", "paper", "--optimizers", "random,cmaes",
-        "--budget", "30", "--seeds", "2", "--no-progress", "--out", str(out),
-        "--export", "ioh", str(export),
-    ]  # fmt: skip
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+def test_compare_py_exports_what_it_ran(small_run):
+    _, export, result = small_run
     assert "ioh export: 2 files" in result.stderr
     overview, _ = _load(export)
-    assert sorted(overview["algorithm_name"].to_list()) == ["cmaes"] * 2 + ["random"] * 2
-    assert set(overview["evals"].to_list()) == {30}
+    assert sorted(overview["algorithm_name"].to_list()) == ["cmaes"] * 3 + ["random"] * 3
+    assert set(overview["evals"].to_list()) == {40}
 
 
 @pytest.mark.parametrize(

@@ -78,12 +78,33 @@ def _without_wall_time(records):
     return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in records]
 
 
+WALL_TIME_HEADER = "median wall time / run (s)"
+
+
+def _without_wall_time_column(data: bytes) -> bytes:
+    """A table file without its wall-time column (a measurement of the machine, not of the runs:
+    it differs between any two runs, so the bit-identity below is that of everything else)."""
+    lines, column = data.decode("utf-8").split("\n"), None
+    for i, line in enumerate(lines):
+        cells = line.split("|")
+        if WALL_TIME_HEADER in line:
+            column = [c.strip() for c in cells].index(WALL_TIME_HEADER)
+        if not line.startswith("|"):
+            column = None
+        elif column is not None:
+            lines[i] = "|".join(cells[:column] + cells[column + 1 :])
+    return "\n".join(lines).encode("utf-8")
+
+
 def _outputs(out: Path, names=TWO) -> dict[str, bytes]:
     files = {name: (out / name).read_bytes() for name in SUITE_FILES}
     for problem in names:
         for name in PROBLEM_FILES:
             files[f"{problem}/{name}"] = (out / problem / name).read_bytes()
-    return files
+    return {
+        name: _without_wall_time_column(data) if name.endswith(".md") else data
+        for name, data in files.items()
+    }
 
 
 # --- flags -------------------------------------------------------------------------------------

@@ -170,13 +170,13 @@ class Target:
             return JobSpec(OPTIMIZER, seed, self.budget, self.env_id, version, dict(OPTIONS))
         return JobSpec(OPTIMIZER, seed, self.budget, "", version, dict(OPTIONS), problem=self.name)
 
-    def command(self, starts: int, gradient_starts: int = DEFAULT_GRADIENT_STARTS) -> str:
-        """The command that computes this entry alone (execution flags do not change it)."""
+    def command(self, starts: int, gradient_starts: int | None = None) -> str:
+        """The command that computes this entry alone (execution flags do not change it);
+        ``gradient_starts`` None: a search without the polish (``--no-polish``)."""
         what = f"--env {self.env_id}" if self.env_id else f"--problem {self.name}"
-        return (
-            f"{SCRIPT} {what} --budget {self.budget} --starts {starts} "
-            f"--gradient-starts {gradient_starts}"
-        )
+        polish = f"--gradient-starts {gradient_starts}" if gradient_starts is not None else ""
+        polish = polish or "--no-polish"
+        return f"{SCRIPT} {what} --budget {self.budget} --starts {starts} {polish}"
 
     @property
     def problem_name(self) -> str:
@@ -205,6 +205,8 @@ class BestKnownSettings:
     job_timeout: float = DEFAULT_JOB_TIMEOUT_S
     gradient_starts: int = DEFAULT_GRADIENT_STARTS
     """Random starts polished by the gradient method besides the CMA-ES starts (0: none)."""
+    polish: bool = True
+    """Polish the starts by the gradient method (``--no-polish``: the CMA-ES starts alone)."""
     polish_only: bool = False
     """``--polish-only``: run no CMA-ES start; polish each stored entry's design (and the
     gradient starts) and keep the better."""
@@ -577,13 +579,18 @@ def run(settings: BestKnownSettings) -> list[str]:
             report = execute_in(store, specs, description=f"best known {target.name}", **execution)
             records = list(report.records)
             entries = _checked_out(out)  # re-read: keep every other entry
-            polished = polish_starts(
-                target.problem_name, records, settings.gradient_starts, settings.workers
+            polished = (
+                polish_starts(
+                    target.problem_name, records, settings.gradient_starts, settings.workers
+                )
+                if settings.polish
+                else None
             )
             if target.env_id:
                 entry = _env_entry(target, settings.starts, records)
-                entry = _with_polish(entry, polished, "D_um")
-                entry["command"] = target.command(settings.starts, settings.gradient_starts)
+                if polished is not None:
+                    entry = _with_polish(entry, polished, "D_um")
+                    entry["command"] = target.command(settings.starts, settings.gradient_starts)
                 best = min(records, key=lambda r: r["best_value"])
                 line = (
                     f"best known D on {target.env_id}: {entry['D_um']:.4f} µm (CMA-ES seed "
@@ -593,13 +600,14 @@ def run(settings: BestKnownSettings) -> list[str]:
             else:
                 unit = problems.get(target.name).unit
                 entry = _problem_entry(target, unit, settings.starts, records)
-                if entry is None and polished.get("best") is None:
+                if entry is None and (polished is None or polished.get("best") is None):
                     lines.append(f"{target.name}: no start found a feasible design")
                     continue
                 if entry is None:  # only a polished start is feasible
                     entry = {"value": math.inf, "unit": unit, "design": None, "optimizer": "cmaes"}
-                entry = _with_polish(entry, polished, "value")
-                entry["command"] = target.command(settings.starts, settings.gradient_starts)
+                if polished is not None:
+                    entry = _with_polish(entry, polished, "value")
+                    entry["command"] = target.command(settings.starts, settings.gradient_starts)
                 cmaes_best = min(
                     (r["best_value"] for r in records if r["feasible_found"]), default=math.inf
                 )
@@ -608,7 +616,7 @@ def run(settings: BestKnownSettings) -> list[str]:
                     f"({entry.get('feasible_starts', 0)}/{len(records)} CMA-ES starts feasible, "
                     f"best {cmaes_best:.6g})"
                 )
-            certificate = entry["polish"].get("certificate")
+            certificate = entry.get("polish", {}).get("certificate")
             if certificate is not None:
                 line += (
                     f"; polished: KKT residual {certificate['kkt_residual']:.2g} "
@@ -740,6 +748,12 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         help=f"independent seeded starts (default {DEFAULT_STARTS})",
     )
     parser.add_argument(
+        "--no-polish",
+        action="store_true",
+        help="keep the CMA-ES starts as they end (no gradient polish, no certificate): the "
+        "search as it was before the gradients",
+    )
+    parser.add_argument(
         "--polish-only",
         action="store_true",
         help="run no CMA-ES start: polish each stored entry's design and the gradient starts "
@@ -814,6 +828,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
     return BestKnownSettings(
         gradient_starts=gradient_starts,
         polish_only=args.polish_only,
+        polish=not args.no_polish,
         targets=_targets(args.env, list(args.problem), budget),
         starts=starts,
         out=args.out,
