@@ -35,7 +35,7 @@ import numpy as np
 from .base import BudgetedObjective, GradientValues, Optimizer, Option
 from .registry import register
 
-__all__ = ["SLSQP", "EpigraphMultiStart"]
+__all__ = ["SLSQP", "EpigraphMultiStart", "epigraph_constraints"]
 
 
 class _Cache:
@@ -58,6 +58,26 @@ class _Cache:
             bad += int(np.count_nonzero(np.isnan(out.constraint_pieces_jacobian)))
             self.nan_entries += bad
         return self.out
+
+
+def epigraph_constraints(at: Any, dim: int, ref: float, margin: float) -> tuple[Any, Any]:
+    """``ineq(z) >= 0`` and its jacobian for the epigraph variables z = (x, t): t − piece_p/ref
+    for every piece and −g_c − margin for every constraint, from ``at(x)`` (a GradientValues of
+    one design); NaN jacobian entries become 0. Shared with mount_env.problems.certify.polish."""
+
+    def ineq(z: np.ndarray) -> np.ndarray:
+        out = at(z[:dim])
+        return np.concatenate([z[dim] - out.pieces[0] / ref, -out.constraint_pieces[0] - margin])
+
+    def ineq_jac(z: np.ndarray) -> np.ndarray:
+        out = at(z[:dim])
+        dp = np.nan_to_num(out.pieces_jacobian[0], nan=0.0) / ref
+        dg = np.nan_to_num(out.constraint_pieces_jacobian[0], nan=0.0)
+        top = np.column_stack([-dp, np.ones(len(dp))])
+        bottom = np.column_stack([-dg, np.zeros(len(dg))])
+        return np.vstack([top, bottom])
+
+    return ineq, ineq_jac
 
 
 def _unit(dim: int) -> Any:
@@ -135,18 +155,7 @@ class EpigraphMultiStart(Optimizer):
                 ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
                 z0 = np.append(x0, float(start.value[0]) / ref)
 
-                def ineq(z: np.ndarray, ref: float = ref) -> np.ndarray:
-                    out = cache.at(z[:dim])
-                    c = [z[dim] - out.pieces[0] / ref, -out.constraint_pieces[0] - margin]
-                    return np.concatenate(c)
-
-                def ineq_jac(z: np.ndarray, ref: float = ref) -> np.ndarray:
-                    out = cache.at(z[:dim])
-                    dp = np.nan_to_num(out.pieces_jacobian[0], nan=0.0) / ref
-                    dg = np.nan_to_num(out.constraint_pieces_jacobian[0], nan=0.0)
-                    top = np.column_stack([-dp, np.ones(len(dp))])
-                    bottom = np.column_stack([-dg, np.zeros(len(dg))])
-                    return np.vstack([top, bottom])
+                ineq, ineq_jac = epigraph_constraints(cache.at, dim, ref, margin)
 
                 self.extra["starts"] += 1
                 message = self.solve(_last, _unit(dim), z0, bounds, ineq, ineq_jac)

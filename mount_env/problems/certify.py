@@ -175,19 +175,9 @@ def _local_solve(problem, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
     start = at(x0)
     ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
 
-    def ineq(z: np.ndarray) -> np.ndarray:
-        out = at(z[:dim])
-        return np.concatenate(
-            [z[dim] - out.pieces[0] / ref, -out.constraint_pieces[0] - POLISH_MARGIN]
-        )
+    from optimizers.gradient import epigraph_constraints
 
-    def ineq_jac(z: np.ndarray) -> np.ndarray:
-        out = at(z[:dim])
-        dp = np.nan_to_num(out.pieces_jacobian[0], nan=0.0) / ref
-        dg = np.nan_to_num(out.constraint_pieces_jacobian[0], nan=0.0)
-        top = np.column_stack([-dp, np.ones(len(dp))])
-        bottom = np.column_stack([-dg, np.zeros(len(dg))])
-        return np.vstack([top, bottom])
+    ineq, ineq_jac = epigraph_constraints(at, dim, ref, POLISH_MARGIN)
 
     e_t = np.zeros(dim + 1)
     e_t[dim] = 1.0
