@@ -56,3 +56,28 @@ def _run_with_kills(
 def run_with_kills() -> Callable[..., int]:
     """:func:`_run_with_kills`: a script killed at random moments, then let finish."""
     return _run_with_kills
+
+
+@pytest.fixture(autouse=True)
+def _registries_as_they_were():
+    """Drop what a test registered (problems, optimisers) once it ends.
+
+    Under pytest-xdist a worker runs tests in an order that changes from run to run; a name one
+    test registers must not reach a later one (the wheel test compares the registry with what an
+    installed package ships). Entries built lazily for names that were already there are kept.
+    """
+    from mount_env.problems import registry as problem_registry
+    from optimizers import registry as optimizer_registry
+
+    problems_before = dict(problem_registry._FACTORIES)
+    optimizers_before = dict(optimizer_registry._REGISTRY)
+    yield
+    for table, before in (
+        (problem_registry._FACTORIES, problems_before),
+        (optimizer_registry._REGISTRY, optimizers_before),
+    ):
+        for name in set(table) - set(before):
+            del table[name]
+        table.update(before)
+    for name in set(problem_registry._BUILT) - set(problems_before):
+        del problem_registry._BUILT[name]

@@ -287,7 +287,7 @@ PARSE_ARGS = {
 
 def _parse_as_the_script_does(script: Path, argv: list[str], monkeypatch) -> None:
     assert script.is_file(), f"{script.relative_to(ROOT)} does not exist"
-    _register_the_example_problem()
+    _register_the_example_problem(monkeypatch)
     if script.name in ("amortized.py", "refinement.py") and "--verify" in argv:
         # --verify [--out DIR] reads every setting from DIR/results.json (verify_main)
         rest = [a for a in argv if a != "--verify"]
@@ -311,10 +311,17 @@ def _parse_as_the_script_does(script: Path, argv: list[str], monkeypatch) -> Non
         runpy.run_path(str(script), run_name="__main__")
 
 
-def _register_the_example_problem() -> None:
-    """What installing examples/third_party_problem does: ``paper-slow`` becomes a problem."""
-    from mount_env import problems
+def _register_the_example_problem(monkeypatch) -> None:
+    """What installing examples/third_party_problem does: ``paper-slow`` becomes a problem.
 
+    Only for this test: the registry is restored afterwards, so that no other test on the same
+    worker sees a problem that the package does not ship.
+    """
+    from mount_env import problems
+    from mount_env.problems import registry
+
+    monkeypatch.setattr(registry, "_FACTORIES", dict(registry._FACTORIES))
+    monkeypatch.setattr(registry, "_BUILT", dict(registry._BUILT))
     if "paper-slow" in problems.names():
         return
     path = ROOT / "examples" / "third_party_problem" / "src" / "tiny_mount_problem" / "__init__.py"
