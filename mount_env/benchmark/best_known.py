@@ -65,8 +65,9 @@ from .jobs import (
     verifying_main,
 )
 from .outputs import committed_reason, default_out
+from .provenance import markdown as provenance_markdown
 from .store import RunStore, atomic_write_text
-from .verify import BEST_KNOWN_RTOL, check_best_known, render
+from .verify import BEST_KNOWN_RTOL, Check, check_best_known, render
 
 __all__ = [
     "BUDGETS",
@@ -676,6 +677,38 @@ class VerifyBestKnown:
     """``--verify``: re-evaluate the stored designs of ``path``; no search."""
 
     path: Path
+    local_check: bool = False
+    """``--local-check``: also start a finite-difference SLSQP search from every stored design
+    (:func:`mount_env.problems.certify.finite_difference_check`); it may gain at most
+    :data:`LOCAL_CHECK_GAIN`."""
+
+
+LOCAL_CHECK_GAIN = 1e-3
+"""The most that an independent local search (SLSQP, central-difference jacobians) started at a
+best known may improve it, relative, for the best known to pass ``--verify --local-check``: the
+gradient issue's 0.1 %. More says the stored design is not a local optimum."""
+
+
+def _local_checks(entries: dict[str, Any]) -> list[Check]:
+    """One check per entry: what a finite-difference SLSQP search from its design gains."""
+    from mount_env import problems
+    from mount_env.problems.certify import finite_difference_check
+
+    checks = []
+    for key, entry in entries.items():
+        problem = problems.get(ENV_PROBLEMS.get(key, key))
+        found = finite_difference_check(problem, np.asarray(entry["design"], dtype=float))
+        checks.append(
+            Check(
+                key,
+                f"FD-SLSQP from it gains <= {LOCAL_CHECK_GAIN:.1%}",
+                f"{found.start_value:.6g}",
+                f"{found.value:.6g} ({found.improvement:.2e} better, "
+                f"{found.evaluations} evaluations)",
+                found.improvement <= LOCAL_CHECK_GAIN,
+            )
+        )
+    return checks
 
 
 def _evaluate_entry(key: str, design: np.ndarray) -> tuple[float, bool]:
@@ -701,16 +734,27 @@ def verify(settings: VerifyBestKnown) -> tuple[bool, str]:
         raise ValueError(f"--out {path}: no best-known file to verify")
     entries = read_best_known(path)
     checks = check_best_known(entries, _evaluate_entry)
+    preamble = [
+        "Each stored design re-evaluated here (no search is rerun): its value must be "
+        f"within {BEST_KNOWN_RTOL:g} relative of the stored one (only the order of "
+        "floating-point sums may differ) and the design feasible."
+    ]
+    if settings.local_check:
+        checks += _local_checks(entries)
+        preamble.append(
+            "With --local-check, SciPy's SLSQP on the epigraph form (min t: every mount peak "
+            "<= t, every g <= 0, the box) starts at each design with jacobians by central "
+            "differences of the values (not the kernel's derivatives); the best feasible point "
+            f"it evaluates may beat the stored value by at most {LOCAL_CHECK_GAIN:.1%} relative."
+        )
     text = render(
         checks,
         committed=path,
         rerun=None,
-        preamble=[
-            "Each stored design re-evaluated here (no search is rerun): its value must be "
-            f"within {BEST_KNOWN_RTOL:g} relative of the stored one (only the order of "
-            "floating-point sums may differ) and the design feasible."
-        ],
+        preamble=preamble,
     )
+    if settings.local_check:  # a report to keep: say what made it
+        text += "\n" + provenance_markdown(result_provenance()) + "\n"
     return all(c.ok for c in checks), text
 
 
@@ -800,9 +844,18 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         help="allow writing into a committed best-known file (the default --out is one); "
         "without it a search on a committed file only says what it would store",
     )
+    parser.add_argument(
+        "--local-check",
+        action="store_true",
+        help="with --verify: also start a finite-difference SLSQP search from every stored "
+        f"design and fail an entry it improves by more than {LOCAL_CHECK_GAIN:.1%} (minutes; "
+        "the report ends with its provenance)",
+    )
     add_execution_arguments(parser)
     args = parser.parse_args(argv)
     execution = execution_settings(args)
+    if args.local_check and not args.verify:
+        raise ValueError("--local-check checks the stored designs: it needs --verify")
     if args.verify:
         chosen = {
             "--env": args.env,
@@ -817,7 +870,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
             raise ValueError(
                 f"--verify re-evaluates the stored designs only; drop {', '.join(given)}"
             )
-        return VerifyBestKnown(Path(args.out))
+        return VerifyBestKnown(Path(args.out), local_check=args.local_check)
     budget = None if args.budget is None else positive_flag("--budget", args.budget)
     starts = positive_flag("--starts", DEFAULT_STARTS if args.starts is None else args.starts)
     gradient_starts = (

@@ -262,3 +262,114 @@ def distinct_optima(values: list[float], rtol: float = 1e-4) -> int:
         if anchor is None or value > anchor * (1.0 + rtol):
             count, anchor = count + 1, value
     return count
+
+
+@dataclass(frozen=True)
+class FiniteDifferenceCheck:
+    """What an independent local search from a design finds: SLSQP on the epigraph form with
+    central finite-difference jacobians of the values (not the kernel's derivatives)."""
+
+    start_value: float
+    value: float
+    """The best feasible value of every point the search evaluated (the start's if none is
+    better): what an optimiser started there would record."""
+    design: tuple[float, ...]
+    """The physical design of ``value``."""
+    improvement: float
+    """(start_value − value) / start_value: 0 when the search found nothing better."""
+    evaluations: int
+    """Designs evaluated (each jacobian costs 2·dim of them)."""
+    message: str
+
+
+FD_STEP = 1e-6
+"""Central-difference step in normalised units (the box is [−1, 1]): the truncation error is
+O(h²) ≈ 1e-12 relative and the round-off ≈ 1e-13·value/h ≈ 1e-7 relative, well below what moves
+an SLSQP step."""
+
+
+def finite_difference_check(
+    problem, design: np.ndarray, *, step: float = FD_STEP, iterations: int = 300
+) -> FiniteDifferenceCheck:
+    """SLSQP on the epigraph form (min t s.t. every piece ≤ t, every g ≤ 0, the box) from the
+    physical ``design``, with jacobians by central differences of ``problem.evaluate``'s values.
+
+    The check the gradient issue asks of a best known: if such a search improves it by more than
+    a little, the best known is not a local optimum. Every point evaluated (iterates and
+    difference stencils alike) is a candidate, as in a budgeted run; only feasible ones (every
+    g ≤ 0) count. Deterministic.
+    """
+    from scipy.optimize import minimize
+
+    from .core import _PIECES_FIELD
+
+    dim = problem.dim
+    info = problem.objective_info
+    x0 = problem.space.to_normalized(np.asarray(design, dtype=float))
+    best = {"value": np.inf, "x": x0.copy(), "count": 0}
+
+    def values(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.clip(X, -1.0, 1.0)
+        r = problem.evaluate(problem.space.to_physical(X))
+        n = X.shape[0]
+        peaks = np.asarray(getattr(r.evaluation, _PIECES_FIELD[info.field]), dtype=float)
+        pieces = (peaks * info.scale).reshape(n, -1)
+        g = r.per_scenario_constraints.reshape(n, -1)
+        ok = r.feasible & (r.value < best["value"])
+        if ok.any():
+            i = int(np.argmin(np.where(ok, r.value, np.inf)))
+            best["value"], best["x"] = float(r.value[i]), X[i].copy()
+        best["count"] += n
+        return pieces, g
+
+    cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+
+    def at(x: np.ndarray) -> tuple[np.ndarray, ...]:
+        key = np.asarray(x, dtype=float).tobytes()
+        if key not in cache:
+            cache.clear()
+            # one batch: the point and its 2·dim stencil; a stencil point beyond the box is
+            # taken on the box's side (one-sided there), as the clip in values() requires
+            h = np.where(x + step > 1.0, -step, step)
+            stencil = np.vstack([x, x + np.diag(h), x - np.diag(h)])
+            pieces, g = values(stencil)
+            dp = (pieces[1 : dim + 1] - pieces[dim + 1 :]).T / (2.0 * h)
+            dg = (g[1 : dim + 1] - g[dim + 1 :]).T / (2.0 * h)
+            cache[key] = (pieces[0], dp, g[0], dg)
+        return cache[key]
+
+    p0, _, _, _ = at(x0)
+    ref = max(float(np.max(np.abs(p0))), 1e-12)
+    start_value = float(problem.evaluate(np.asarray(design, dtype=float)).value[0])
+
+    def ineq(z: np.ndarray) -> np.ndarray:
+        p, _, g, _ = at(z[:dim])
+        return np.concatenate([z[dim] - p / ref, -g])
+
+    def ineq_jac(z: np.ndarray) -> np.ndarray:
+        _, dp, _, dg = at(z[:dim])
+        top = np.column_stack([-dp / ref, np.ones(dp.shape[0])])
+        return np.vstack([top, np.column_stack([-dg, np.zeros(dg.shape[0])])])
+
+    e_t = np.zeros(dim + 1)
+    e_t[dim] = 1.0
+    result = minimize(
+        lambda z: float(z[-1]),
+        np.append(x0, float(p0.max()) / ref),
+        jac=lambda z: e_t,
+        method="SLSQP",
+        bounds=[(-1.0, 1.0)] * dim + [(None, None)],
+        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
+        options={"maxiter": iterations, "ftol": 1e-14},
+    )
+    values(np.clip(result.x[:dim], -1.0, 1.0)[None, :])  # the end point is a candidate too
+    value = min(best["value"], start_value)
+    x = best["x"] if best["value"] < start_value else x0
+    return FiniteDifferenceCheck(
+        start_value=start_value,
+        value=value,
+        design=tuple(problem.space.to_physical(x).tolist()),
+        improvement=(start_value - value) / abs(start_value),
+        evaluations=int(best["count"]),
+        message=str(result.message),
+    )
