@@ -331,3 +331,30 @@ def test_the_problems_read_the_package_data_that_best_known_py_writes():
             best = problems.get(name).best_known
             assert best is not None, name
             assert best.value == entries[key].get("value", entries[key].get("D_um")), name
+
+
+def test_polish_only_polishes_the_stored_design_and_the_stored_cmaes_starts(
+    tmp_path, scratch_registry, monkeypatch
+):
+    from mount_env.problems import certify
+
+    full = certify.polish  # short rounds: which starts are polished is the point here
+    monkeypatch.setattr(certify, "polish", lambda p, x0: full(p, x0, rounds=2, iterations=10))
+    problems.register(dataclasses.replace(problems.get("paper"), name="loose-p", best_known=None))
+    out = tmp_path / "best_known.json"
+    flags = ["--problem", "loose-p", "--budget", "60", "--starts", "2"]
+    code, _, stderr = _main([*flags, *QUIET, "--out", str(out)])
+    assert code == 0, stderr
+    before = json.loads(out.read_text())["loose-p"]
+    polish = ["--polish-only", "--gradient-starts", "0", "--workers", "1", "--no-progress"]
+    code, stdout, stderr = _main([*flags[:4], *polish, "--out", str(out)])
+    assert code == 0, stderr
+    entry = json.loads(out.read_text())["loose-p"]
+    record = entry["polish"]
+    assert record["cmaes_starts"] == 2 and record["gradient_starts"] == 0
+    assert "its 2 committed CMA-ES starts (60 evaluations each)" in record["started_from"]
+    # three ends: the stored design and both starts (the stored one is one of them)
+    assert record["feasible_ends"] <= 3 and len(record["values"]) == record["feasible_ends"]
+    assert entry["value"] <= before["value"]
+    assert min(record["values"]) == pytest.approx(entry["value"], rel=1e-12)
+    assert "loose-p:" in stdout and "KKT residual" in stdout

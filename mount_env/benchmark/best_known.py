@@ -384,8 +384,8 @@ def polish_starts(
     workers: int = 1,
     designs: list[list[float]] | None = None,
 ) -> dict[str, Any]:
-    """Every CMA-ES start's best design (or the physical ``designs`` given instead) and
-    ``gradient_starts`` seeded uniform starts, each polished by
+    """The physical ``designs`` given, every CMA-ES start's best design and ``gradient_starts``
+    seeded uniform starts, each polished by
     :func:`mount_env.problems.certify.polish`; the best feasible end with its KKT certificate
     and how the ends agree (None for ``best`` when no end is feasible)."""
     from concurrent.futures import ProcessPoolExecutor
@@ -395,9 +395,10 @@ def polish_starts(
 
     problem = problems.get(name)
     rng = np.random.default_rng(GRADIENT_SEED)
-    starts = [list(map(float, r["best_x"])) for r in sorted(records, key=lambda r: r["seed"])]
-    if designs is not None:
-        starts = [problem.space.to_normalized(np.asarray(d, dtype=float)).tolist() for d in designs]
+    starts = [
+        problem.space.to_normalized(np.asarray(d, dtype=float)).tolist() for d in designs or []
+    ]
+    starts += [list(map(float, r["best_x"])) for r in sorted(records, key=lambda r: r["seed"])]
     starts += rng.uniform(-1.0, 1.0, (gradient_starts, problem.dim)).tolist()
     if workers > 1 and len(starts) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -457,11 +458,17 @@ def _polish_only(target: Target, out: Path, settings: BestKnownSettings, protect
     if not isinstance(old, dict) or old.get("design") is None:
         return f"{target.name}: no stored entry to polish (run the search without --polish-only)"
     key = "D_um" if target.env_id else "value"
+    # the committed CMA-ES starts of this target (its budget) are polished too: how their
+    # polished ends spread is the measure of how multimodal the problem is
+    records = _committed_starts(results_folder(out) / STORE_NAME, target)
     polished = polish_starts(
-        target.problem_name, [], settings.gradient_starts, settings.workers, [old["design"]]
+        target.problem_name, records, settings.gradient_starts, settings.workers, [old["design"]]
     )
     entry = _with_polish(old, polished, key)
-    entry["polish"]["started_from"] = "the stored best-known design, then the gradient starts"
+    entry["polish"]["started_from"] = (
+        f"the stored best-known design, its {len(records)} committed CMA-ES starts "
+        f"({target.budget} evaluations each), then the gradient starts"
+    )
     entry["polish"]["command"] = (
         f"{SCRIPT} {'--env ' + target.env_id if target.env_id else '--problem ' + target.name} "
         f"--polish-only --gradient-starts {settings.gradient_starts}"
@@ -518,6 +525,27 @@ def _committed_runs(path: Path, specs: list[JobSpec]) -> list[dict[str, Any]]:
         if record["key"] in wanted:
             found.setdefault(record["key"], record)
     return list(found.values())
+
+
+def _committed_starts(path: Path, target: Target) -> list[dict[str, Any]]:
+    """The CMA-ES starts of ``target`` at its budget in the store ``path``, one per seed,
+    matched by what they ran (problem or env, optimiser, budget) rather than by key: a key
+    also covers the optimiser's resolved options, which grew since those starts ran."""
+    if not path.is_file():
+        return []
+    found: dict[int, dict[str, Any]] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            record = json.loads(line)
+            check_record(record)
+        except ValueError:
+            continue
+        same = (record.get("env_id") or "") == target.env_id and (
+            target.env_id or record.get("problem") == target.name
+        )
+        if same and record["optimizer"] == OPTIMIZER and record["budget"] == target.budget:
+            found.setdefault(int(record["seed"]), record)
+    return [found[seed] for seed in sorted(found)]
 
 
 def _value_of(entry: dict[str, Any] | None) -> float | None:
