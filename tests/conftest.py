@@ -60,24 +60,25 @@ def run_with_kills() -> Callable[..., int]:
 
 @pytest.fixture(autouse=True)
 def _registries_as_they_were():
-    """Drop what a test registered (problems, optimisers) once it ends.
+    """Drop what a test registered by hand (problems, optimisers) once it ends.
 
     Under pytest-xdist a worker runs tests in an order that changes from run to run; a name one
     test registers must not reach a later one (the wheel test compares the registry with what an
-    installed package ships). Entries built lazily for names that were already there are kept.
+    installed package ships). Plugins that the registries load from their entry points during
+    the test stay (they load once per process), and so do problems built lazily.
     """
     from mount_env.problems import registry as problem_registry
     from optimizers import registry as optimizer_registry
 
-    problems_before = dict(problem_registry._FACTORIES)
-    optimizers_before = dict(optimizer_registry._REGISTRY)
+    tables = (
+        (problem_registry._FACTORIES, problem_registry._LOADED_ENTRY_POINTS),
+        (optimizer_registry._REGISTRY, optimizer_registry._LOADED_ENTRY_POINTS),
+    )
+    before = [(dict(table), set(loaded)) for table, loaded in tables]
     yield
-    for table, before in (
-        (problem_registry._FACTORIES, problems_before),
-        (optimizer_registry._REGISTRY, optimizers_before),
-    ):
-        for name in set(table) - set(before):
+    for (table, loaded), (old, old_loaded) in zip(tables, before, strict=True):
+        for name in set(table) - set(old) - (loaded - old_loaded):
             del table[name]
-        table.update(before)
-    for name in set(problem_registry._BUILT) - set(problems_before):
+        table.update(old)
+    for name in set(problem_registry._BUILT) - set(problem_registry._FACTORIES):
         del problem_registry._BUILT[name]
