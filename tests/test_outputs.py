@@ -153,7 +153,7 @@ QUICK_RUNS = [
     ],
 ]
 RUN_FLAGS = {
-    "best_known.py": ["--starts", "1", "--workers", "1", "--no-progress"],
+    "best_known.py": ["--starts", "1", "--workers", "1", "--no-progress", "--no-polish"],
     "compare.py": ["--seeds", "1", "--workers", "1", "--no-progress"],
     "reproduce_paper.py": ["--workers", "1", "--no-progress"],
     "calibrate_problems.py": ["--budget", "20", "--seeds", "1"],

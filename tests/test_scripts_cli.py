@@ -190,7 +190,11 @@ def test_best_known_refuses_an_out_file_it_cannot_update(tmp_path, content, need
     _fails("best_known", ["--problem", "i4-car", "--out", str(out)], "--out", needle)
 
 
-def test_best_known_writes_and_keeps_other_environments(tmp_path):
+def test_best_known_writes_and_keeps_other_environments(tmp_path, monkeypatch):
+    from mount_env.problems import certify
+
+    full = certify.polish  # two short rounds: that every end is polished is the point here
+    monkeypatch.setattr(certify, "polish", lambda p, x0: full(p, x0, rounds=2, iterations=10))
     out = tmp_path / "best_known.json"
     other = {"elsewhere/Env-v0": {"D_um": 1.5}}
     out.write_text(json.dumps(other))
