@@ -18,7 +18,9 @@ import leaves Python's and numpy's global random states as they were.
 
 from __future__ import annotations
 
+import copy
 import numbers
+import os
 import random
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
@@ -43,7 +45,7 @@ finally:
     np.random.set_state(_caller_random[1])  # noqa: NPY002
     del _caller_random
 
-__all__ = ["MountVecEnv", "make_vec_env"]
+__all__ = ["MountVecEnv", "batched", "make_vec_env"]
 
 _PER_ENV_ATTRIBUTES = ("np_random", "np_random_seed")
 """Vector-env attributes that hold one value per sub-environment (indexed by ``get_attr``)."""
@@ -98,6 +100,110 @@ def make_vec_env(
 
         return VecMonitor(adapter)
     return adapter
+
+
+_MONITOR_ENTRY_POINT = "stable_baselines3.common.monitor:Monitor"
+_SPEC_FIELDS = (
+    "entry_point",
+    "vector_entry_point",
+    "max_episode_steps",
+    "order_enforce",
+    "disable_env_checker",
+    "reward_threshold",
+    "nondeterministic",
+)
+"""The ``EnvSpec`` fields a sub-environment must share with the registry: the vector twin is
+built from the registered id, so a sub-environment made otherwise would not be reproduced."""
+
+
+def batched(venv: VecEnv) -> VecEnv:
+    """rl-zoo3's ``vec_env_wrapper``: the zoo's ``DummyVecEnv`` replaced by the batched adapter.
+
+    rl-zoo3 builds a ``DummyVecEnv`` of ``Monitor``-wrapped single environments and then calls
+    the hyperparameter ``vec_env_wrapper`` on it (``vec_env_wrapper: mount_env.sb3.batched``), for
+    the training env and the evaluation env alike. This returns a :class:`MountVecEnv` of the same
+    id, environment kwargs (read from the sub-environments' ``spec``) and number of environments,
+    with the seeds and reset options the zoo set for the next reset and the zoo's (seeded) action
+    space, wrapped in a ``VecMonitor`` that keeps the Monitors' record: with the Monitors' files
+    (``<save path>/<i>.monitor.csv``, deleted as they are still empty) one ``monitor.csv`` in the
+    same folder, which rl-zoo3's plots and ``load_results`` read, and their ``info_keywords``. The
+    ``DummyVecEnv`` is closed. Since the adapter gives what the ``DummyVecEnv`` would, training
+    changes only in speed.
+
+    Raises ValueError, naming what, for anything it cannot reproduce: a ``VecEnv`` other than a
+    ``DummyVecEnv``, an id that is not this package's, sub-environments that differ from each
+    other or from the registered spec, or wrappers besides the zoo's ``Monitor`` (an
+    ``env_wrapper`` hyperparameter: the adapter has no single environments to wrap).
+    """
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    if not isinstance(venv, DummyVecEnv):
+        raise ValueError(
+            "batched (rl-zoo3's vec_env_wrapper) replaces rl-zoo3's DummyVecEnv of single "
+            f"environments, got a {type(venv).__name__}; drop vec_env_wrapper to keep it "
+            "(rl_zoo3.enjoy uses a SubprocVecEnv for --n-envs > 1: pass --n-envs 1)"
+        )
+    specs = venv.get_attr("spec")
+    spec = specs[0]
+    if spec is None or spec.id not in ENV_IDS:
+        raise ValueError(
+            f"batched: the environment {None if spec is None else spec.id!r} is not one of "
+            f"mount_env's ids {list(ENV_IDS)}"
+        )
+    registered = gym.spec(spec.id)
+    for i, sub in enumerate(specs):
+        if sub is None or sub.id != spec.id or not _same_options(sub.kwargs, spec.kwargs):
+            raise ValueError(
+                f"batched: sub-environment {i} is {sub!r}, not the same environment as "
+                f"sub-environment 0 ({spec.id!r} with kwargs {spec.kwargs!r})"
+            )
+        for field in _SPEC_FIELDS:
+            if getattr(sub, field) != getattr(registered, field):
+                raise ValueError(
+                    f"batched: sub-environment {i} has spec.{field} = {getattr(sub, field)!r}, "
+                    f"the registered {spec.id!r} has {getattr(registered, field)!r}; the batched "
+                    "adapter is built from the registered id"
+                )
+        wrappers = [w.entry_point for w in sub.additional_wrappers]
+        if wrappers != [_MONITOR_ENTRY_POINT] or not isinstance(venv.envs[i], Monitor):
+            raise ValueError(
+                f"batched: sub-environment {i} has the wrappers {wrappers} (outermost last); the "
+                f"batched adapter reproduces only rl-zoo3's Monitor ([{_MONITOR_ENTRY_POINT!r}]): "
+                "drop the env_wrapper hyperparameter or the vec_env_wrapper"
+            )
+    monitors: list[Monitor] = list(venv.envs)
+    if any(m.reset_keywords for m in monitors):
+        raise ValueError(
+            "batched: the Monitors have reset_keywords "
+            f"{monitors[0].reset_keywords!r}, which VecMonitor does not record"
+        )
+    info_keywords = tuple(monitors[0].info_keywords)
+    files = [m.results_writer.file_handler.name for m in monitors if m.results_writer is not None]
+    folders = {os.path.dirname(f) for f in files}
+    if files and (len(files) != len(monitors) or len(folders) != 1):
+        raise ValueError(f"batched: the Monitors write {files}, not one file each in one folder")
+
+    vector = gym.make_vec(
+        spec.id, num_envs=venv.num_envs, vectorization_mode="vector_entry_point", **spec.kwargs
+    )
+    adapter = MountVecEnv(vector)
+    if adapter.action_space != venv.action_space:
+        raise ValueError(
+            f"batched: the vector environment's action space {adapter.action_space} is not the "
+            f"sub-environments' {venv.action_space}"
+        )
+    adapter.action_space = venv.action_space  # seeded by the zoo (SB3 make_vec_env: seed + 0)
+    adapter._seeds = list(venv._seeds)
+    adapter._options = copy.deepcopy(list(venv._options))
+    venv.close()
+    for name in files:
+        with open(name, encoding="utf-8") as handle:
+            empty = sum(1 for _ in handle) <= 2  # the JSON line and the CSV header: no episode
+        if empty:
+            os.remove(name)
+    filename = os.path.join(folders.pop(), Monitor.EXT) if files else None
+    return VecMonitor(adapter, filename=filename, info_keywords=info_keywords)
 
 
 def _same_options(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:

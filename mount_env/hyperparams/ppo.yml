@@ -35,6 +35,7 @@ mount_env/EngineMount-v0:
   n_envs: 16
   n_timesteps: !!float 1e5
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -52,6 +53,7 @@ mount_env/EngineMountRandomized-v0:
   n_envs: 16
   n_timesteps: !!float 1e5
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -71,6 +73,7 @@ mount_env/EngineMountRefine-v0:
   n_envs: 16
   n_timesteps: !!float 1e5
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true

@@ -33,6 +33,7 @@ mount_env/EngineMount-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -51,6 +52,7 @@ mount_env/EngineMountRandomized-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -70,6 +72,7 @@ mount_env/EngineMountRefine-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
