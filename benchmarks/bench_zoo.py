@@ -8,10 +8,11 @@ after one untimed warm-up run per VecEnv, so that imports and first calls are no
 shipped file (``mount_env/hyperparams/<algo>.yml``: its n_envs and every other setting), run twice
 in turn within each repeat so that both see the same machine load: with ``vec_env_wrapper:
 mount_env.sb3.batched`` (one batched call per step) and without it (rl-zoo3's own DummyVecEnv of
-single environments); ``shipped_vec_env_wrapper`` says which of the two the shipped entry is. The figure is SB3's last logged ``time/fps``: environment
-steps per second of wall time inside ``learn``, gradient updates included, set-up excluded; a row
-gives the median over the repeats. Torch and numba run on one thread each (``--num-threads 1``,
-``numba.set_num_threads(1)``): one core per training run, as on a shared machine.
+single environments); ``shipped_vec_env_wrapper`` says which of the two the shipped entry is.
+The figure is SB3's last logged ``time/fps``: environment steps per second of wall time inside
+``learn``, gradient updates included, set-up excluded; a row gives the median over the repeats.
+Torch and numba run on one thread each (``--num-threads 1``, ``numba.set_num_threads(1)``): one
+core per training run, as on a shared machine.
 Prints a markdown table and writes the JSON, with the machine, versions, date and load, to
 ``--output`` or out/benchmarks/last_zoo_run.json (git-ignored); ``--update`` also replaces the
 committed benchmarks/last_zoo_run.json.
