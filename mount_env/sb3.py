@@ -116,6 +116,24 @@ _SPEC_FIELDS = (
 built from the registered id, so a sub-environment made otherwise would not be reproduced."""
 
 
+_MAKE_WRAPPERS = frozenset(
+    {
+        gym.wrappers.TimeLimit,
+        gym.wrappers.OrderEnforcing,
+        gym.wrappers.PassiveEnvChecker,
+    }
+)
+"""The wrappers ``gym.make`` adds by the spec, which the vector twin's ``make_vec`` reproduces."""
+
+
+def _wrapper_chain(env: gym.Env) -> list[type]:
+    chain = []
+    while isinstance(env, gym.Wrapper):
+        chain.append(type(env))
+        env = env.env
+    return chain
+
+
 def batched(venv: VecEnv) -> VecEnv:
     """rl-zoo3's ``vec_env_wrapper``: the zoo's ``DummyVecEnv`` replaced by the batched adapter.
 
@@ -166,11 +184,20 @@ def batched(venv: VecEnv) -> VecEnv:
                     "adapter is built from the registered id"
                 )
         wrappers = [w.entry_point for w in sub.additional_wrappers]
-        if wrappers != [_MONITOR_ENTRY_POINT] or not isinstance(venv.envs[i], Monitor):
+        chain = _wrapper_chain(venv.envs[i])  # also wrappers that leave no trace in the spec
+        inner = type(venv.envs[i].unwrapped)
+        if (
+            wrappers != [_MONITOR_ENTRY_POINT]
+            or chain[0] is not Monitor
+            or not set(chain[1:]) <= _MAKE_WRAPPERS
+            or f"{inner.__module__}:{inner.__name__}" != registered.entry_point
+        ):
+            names = [f"{w.__module__}:{w.__name__}" for w in chain]
             raise ValueError(
-                f"batched: sub-environment {i} has the wrappers {wrappers} (outermost last); the "
-                f"batched adapter reproduces only rl-zoo3's Monitor ([{_MONITOR_ENTRY_POINT!r}]): "
-                "drop the env_wrapper hyperparameter or the vec_env_wrapper"
+                f"batched: sub-environment {i} has the wrappers {names} (outermost first; in its "
+                f"spec, outermost last: {wrappers}) around a {inner.__name__}; the batched "
+                f"adapter reproduces only rl-zoo3's Monitor ({_MONITOR_ENTRY_POINT!r}) around "
+                "what gym.make builds: drop the env_wrapper hyperparameter or the vec_env_wrapper"
             )
     monitors: list[Monitor] = list(venv.envs)
     if any(m.reset_keywords for m in monitors):
