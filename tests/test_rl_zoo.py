@@ -10,6 +10,7 @@ from __future__ import annotations
 import fnmatch
 import importlib.util
 import inspect
+import json
 import re
 import shlex
 import subprocess
@@ -23,17 +24,18 @@ import pytest
 yaml = pytest.importorskip("yaml")
 
 import stable_baselines3 as sb3  # noqa: E402
+from stable_baselines3.common.monitor import load_results  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 
 import mount_env  # noqa: E402, F401  (registers the environments)
 from mount_env import hyperparams as zoo  # noqa: E402
 from mount_env import problems  # noqa: E402
 from mount_env.envs import ENV_IDS  # noqa: E402
-from mount_env.sb3 import make_vec_env  # noqa: E402
+from mount_env.sb3 import MountVecEnv, make_vec_env  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGORITHMS: dict[str, type] = {"ppo": sb3.PPO, "sac": sb3.SAC}
-ZOO_KEYS = {"n_envs", "n_timesteps", "normalize", "env_kwargs"}
+ZOO_KEYS = {"n_envs", "n_timesteps", "normalize", "env_kwargs", "vec_env_wrapper"}
 """The keys rl-zoo3 reads itself; every other key goes to the SB3 constructor."""
 
 ENTRIES = [(algo, env_id) for algo in zoo.ALGORITHMS for env_id in ENV_IDS]
@@ -73,6 +75,34 @@ def test_the_files_are_package_data_so_that_pip_install_ships_them():
     for algo in zoo.ALGORITHMS:
         assert any(fnmatch.fnmatch(f"hyperparams/{algo}.yml", p) for p in patterns)
         assert zoo.path(algo) == ROOT / "mount_env" / "hyperparams" / f"{algo}.yml"
+
+
+BATCHED = {"ppo": set(ENV_IDS), "sac": set()}
+"""The entries that ship ``vec_env_wrapper: mount_env.sb3.batched``: every PPO one; no SAC one,
+since SAC's gradient step per transition, not the environment, sets its speed
+(benchmarks/bench_zoo.py: ×1.0)."""
+
+
+@pytest.mark.parametrize("algo", list(BATCHED))
+def test_the_batched_adapter_is_shipped_where_it_pays(algo):
+    wrapped = {i for i, e in zoo.load(algo).items() if "vec_env_wrapper" in e}
+    assert wrapped == BATCHED[algo]
+    for env_id in wrapped:
+        assert zoo.load(algo)[env_id]["vec_env_wrapper"] == "mount_env.sb3.batched"
+
+
+@needs_zoo
+def test_rl_zoo3_resolves_the_shipped_vec_env_wrapper_to_batched():
+    from rl_zoo3.utils import get_wrapper_class
+
+    entry = _entry("ppo", "mount_env/EngineMount-v0")
+    wrapper = get_wrapper_class(entry, "vec_env_wrapper")
+    venv = make_vec_env("mount_env/EngineMount-v0", 1, seed=0)
+    # rl-zoo3 wraps the callable in its own closure: it must reach batched, which refuses this
+    # VecMonitor (not the zoo's DummyVecEnv) by its name
+    with pytest.raises(ValueError, match=r"^batched .*VecMonitor"):
+        wrapper(venv)
+    venv.close()
 
 
 def test_the_modules_hold_the_yaml_entries_for_conf_file_by_module_name():
@@ -156,6 +186,50 @@ def _train(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return result
 
 
+_WATCHED = """
+import json, runpy, sys
+from rl_zoo3.exp_manager import ExperimentManager
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+seen = {"envs": [], "model_env": None}
+
+
+def chain(env):
+    names = [type(env).__name__]
+    while isinstance(env, VecEnvWrapper):
+        env = env.venv
+        names.append(type(env).__name__)
+    return names
+
+
+create, learn = ExperimentManager.create_envs, ExperimentManager.learn
+
+
+def create_envs(self, n_envs, eval_env=False, no_log=False):
+    env = create(self, n_envs, eval_env=eval_env, no_log=no_log)
+    seen["envs"].append({"eval_env": eval_env, "num_envs": env.num_envs, "chain": chain(env)})
+    return env
+
+
+def watched_learn(self, model):
+    learn(self, model)
+    seen["model_env"] = chain(model.get_env())
+
+
+ExperimentManager.create_envs, ExperimentManager.learn = create_envs, watched_learn
+sys.argv = ["rl_zoo3.train", *sys.argv[1:]]
+runpy.run_module("rl_zoo3.train", run_name="__main__", alter_sys=True)
+print("WATCHED " + json.dumps(seen))
+"""
+"""``python -m rl_zoo3.train`` with its arguments, as it runs, and the VecEnvs it built printed."""
+
+
+def _watched(command: list[str]) -> list[str]:
+    """The command (``python -m rl_zoo3.train ...``) run through ``_WATCHED``."""
+    assert command[1:3] == ["-m", "rl_zoo3.train"], command
+    return [command[0], "-c", _WATCHED, *command[3:]]
+
+
 def test_the_readme_shows_the_ppo_command_with_the_shipped_file():
     command = _readme_command()
     conf = command[command.index("--conf-file") + 1]
@@ -170,7 +244,7 @@ def test_the_readme_shows_the_ppo_command_with_the_shipped_file():
 @pytest.mark.timeout(320)
 def test_the_readme_command_trains_and_saves_a_model(tmp_path):
     command = _readme_command()
-    _train([*command, "-n", "128", "--seed", "0"], tmp_path)  # its own -f, from tmp_path
+    result = _train(_watched([*command, "-n", "128", "--seed", "0"]), tmp_path)  # its own -f
     # everything it wrote is under its -f folder in out/ (git-ignored), no logs/ beside it
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     run = tmp_path / command[command.index("-f") + 1] / "ppo" / "mount_env-EngineMount-v0_1"
@@ -182,6 +256,20 @@ def test_the_readme_command_trains_and_saves_a_model(tmp_path):
     text = (run / "mount_env-EngineMount-v0" / "config.yml").read_text(encoding="utf-8")
     saved = yaml.load(text, Loader=yaml.UnsafeLoader)
     assert dict(saved) == zoo.load("ppo")["mount_env/EngineMount-v0"]
+    # the shipped vec_env_wrapper: training and evaluation envs are the batched adapter
+    seen = json.loads(result.stdout.split("WATCHED ")[-1])
+    batched_chain = ["VecNormalize", "VecMonitor", MountVecEnv.__name__]
+    assert seen["model_env"] == batched_chain
+    assert sorted(seen["envs"], key=lambda e: e["eval_env"]) == [  # rl-zoo3 makes eval's first
+        {"eval_env": False, "num_envs": 16, "chain": batched_chain},
+        {"eval_env": True, "num_envs": 1, "chain": batched_chain},
+    ]
+    # episode statistics: logged, and recorded where rl-zoo3's Monitors would have written them
+    assert re.search(r"ep_rew_mean\s*\|\s*-\d", result.stdout)
+    assert sorted(p.name for p in run.glob("*monitor.csv")) == ["monitor.csv"]
+    episodes = load_results(str(run))
+    assert len(episodes) == 16 * 64  # one-step episodes: one per environment step
+    assert (episodes["l"] == 1).all() and (episodes["r"] < 0).all()
 
 
 @needs_zoo

@@ -20,9 +20,13 @@
 # - policy_kwargs: log_std_init −1 starts the Gaussian at σ ≈ 0.37 in the [−1, 1] action box,
 #   where SB3's default σ = 1 would put most actions on the box's faces; two 64-unit layers suffice
 #   for an 8- or 33-dimensional observation.
+# - vec_env_wrapper mount_env.sb3.batched: rl-zoo3 builds a DummyVecEnv of single environments,
+#   one evaluation per sub-environment and step; batched replaces it by the adapter of
+#   mount_env.sb3, one batched evaluation of all 16 per step, giving the same observations,
+#   rewards, dones and infos for the same seeds (and the same monitor.csv record), only faster
+#   (benchmarks/bench_zoo.py). Delete the line to train on rl-zoo3's DummyVecEnv.
 # - n_timesteps 1e5: enough to beat random designs clearly; the project's experiments train longer
-#   (experiments/amortized.py, experiments/refinement.py). rl-zoo3 steps DummyVecEnv, one
-#   evaluation per sub-environment, at about 200 steps/s here: 1e5 steps take about 8 minutes.
+#   (experiments/amortized.py, experiments/refinement.py).
 
 # One design per episode (a contextual bandit): gamma and gae_lambda play no role, since every
 # episode ends after one step. learning_rate 1e-3 (as the README's SB3 example): with seed 0, the

@@ -19,6 +19,9 @@
 #   (ent_coef auto) are on comparable scales. Observations are already in [−1, 1] and are left
 #   as they are.
 # - net_arch [64, 64] for actor and critics: the observation has 8 or 33 entries.
+# - no vec_env_wrapper: SAC takes one gradient step per transition, which sets its speed; the
+#   batched adapter (vec_env_wrapper: mount_env.sb3.batched, as in ppo.yml) works here too but
+#   gains nothing measurable with 4 sub-environments (benchmarks/bench_zoo.py).
 # With seed 0 on EngineMount-v0 the mean episode reward went from −740 µm (the random designs of
 # learning_starts) to −495 µm after 6e3 steps. Add --log-interval 1000 to the command: SB3's SAC
 # logs every 4 episodes, and these episodes are one step long.
@@ -33,7 +36,6 @@ mount_env/EngineMount-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
-  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -52,7 +54,6 @@ mount_env/EngineMountRandomized-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
-  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
@@ -72,7 +73,6 @@ mount_env/EngineMountRefine-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
-  vec_env_wrapper: mount_env.sb3.batched
   normalize:
     norm_obs: false
     norm_reward: true
