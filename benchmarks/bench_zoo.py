@@ -9,8 +9,8 @@ shipped file (``mount_env/hyperparams/<algo>.yml``: its n_envs and every other s
 in turn within each repeat so that both see the same machine load: with ``vec_env_wrapper:
 mount_env.sb3.batched`` (one batched call per step) and without it (rl-zoo3's own DummyVecEnv of
 single environments); ``shipped_vec_env_wrapper`` says which of the two the shipped entry is.
-The figure is SB3's last logged ``time/fps``: environment steps per second of wall time inside
-``learn``, gradient updates included, set-up excluded; a row gives the median over the repeats.
+The figure is the environment steps per second of wall time in the model's ``learn`` (gradient
+updates included; set-up and saving excluded); a row gives the median over the repeats.
 Torch and numba run on one thread each (``--num-threads 1``, ``numba.set_num_threads(1)``): one
 core per training run, as on a shared machine.
 Prints a markdown table and writes the JSON, with the machine, versions, date and load, to
@@ -24,7 +24,6 @@ import argparse
 import contextlib
 import io
 import os
-import re
 import statistics
 import sys
 import tempfile
@@ -44,13 +43,12 @@ from mount_env._help import HelpFormatter
 from mount_env.envs import ENV_IDS
 
 IMPLEMENTATIONS = ("adapter", "dummy")
-STEPS = {"ppo": 8192, "sac": 1400}
+STEPS = {"ppo": 8192, "sac": 1200}
 """Training steps per run: 8 PPO rollouts of the shipped 16 × 64; for SAC, its 1000 random
-steps (learning_starts) and 400 with one gradient step per transition (the shipped 3e4 steps
+steps (learning_starts) and 200 with one gradient step per transition (the shipped 3e4 steps
 are nearly all of the second kind, so the whole run is slower than this figure)."""
-QUICK_STEPS = {"ppo": 2048, "sac": 1200}
+QUICK_STEPS = {"ppo": 2048, "sac": 1100}
 WARM_UP_STEPS = 1024
-_FPS = re.compile(r"\|\s+fps\s+\|\s+(\d+)")
 
 
 def conf_file(algo: str, env_id: str, implementation: str, folder: Path) -> str:
@@ -71,29 +69,34 @@ def conf_file(algo: str, env_id: str, implementation: str, folder: Path) -> str:
 
 def run(algo: str, env_id: str, implementation: str, steps: int, folder: Path) -> dict[str, Any]:
     """One ``rl_zoo3.train`` run in this process (its command-line entry point, ``sys.argv`` set
-    to the command); its last logged fps and its wall time (set-up and saving included)."""
+    to the command): the environment steps per second of its ``learn`` and its wall time."""
+    from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.train import train
 
     conf = conf_file(algo, env_id, implementation, folder)
     argv = ["rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "mount_env"]
     argv += ["--conf-file", conf, "-n", str(steps), "--seed", "0", "--num-threads", "1"]
     argv += ["-f", str(folder / "logs"), "--eval-freq", "-1"]
-    argv += ["--log-interval", "1" if algo == "ppo" else "1000"]
-    out = io.StringIO()
+    timed: dict[str, float] = {}
+    learn = ExperimentManager.learn
+
+    def timed_learn(self: ExperimentManager, model: Any) -> None:
+        start = time.perf_counter()
+        learn(self, model)
+        timed["learn_s"] = time.perf_counter() - start
+        timed["steps"] = model.num_timesteps
+
     saved = sys.argv
-    sys.argv = argv
+    sys.argv, ExperimentManager.learn = argv, timed_learn
     start = time.perf_counter()
     try:
-        with contextlib.redirect_stdout(out), warnings.catch_warnings():
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             train()
     finally:
-        sys.argv = saved
+        sys.argv, ExperimentManager.learn = saved, learn
     wall = time.perf_counter() - start
-    fps = _FPS.findall(out.getvalue())
-    if not fps:
-        raise SystemExit(f"error: rl_zoo3.train logged no fps:\n{out.getvalue()[-3000:]}")
-    return {"steps_per_s": float(fps[-1]), "run_wall_s": wall}
+    return {"steps_per_s": timed["steps"] / timed["learn_s"], "run_wall_s": wall}
 
 
 def bench(algos: list[str], env_id: str, steps: dict[str, int], repeats: int) -> list[dict]:
