@@ -215,11 +215,13 @@ def batched(venv: VecEnv) -> VecEnv:
         spec.id, num_envs=venv.num_envs, vectorization_mode="vector_entry_point", **spec.kwargs
     )
     adapter = MountVecEnv(vector)
-    if adapter.action_space != venv.action_space:
-        raise ValueError(
-            f"batched: the vector environment's action space {adapter.action_space} is not the "
-            f"sub-environments' {venv.action_space}"
-        )
+    for name in ("observation_space", "action_space"):
+        if getattr(adapter, name) != getattr(venv, name):
+            adapter.close()
+            raise ValueError(
+                f"batched: the vector environment's {name} {getattr(adapter, name)} is not the "
+                f"sub-environments' {getattr(venv, name)}"
+            )
     adapter.action_space = venv.action_space  # seeded by the zoo (SB3 make_vec_env: seed + 0)
     adapter._seeds = list(venv._seeds)
     adapter._options = copy.deepcopy(list(venv._options))
