@@ -10,8 +10,8 @@ exists; rl-zoo3's command is trained by tests/test_rl_zoo.py and the Dask comman
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
+import json
 import os
 import re
 import runpy
@@ -220,28 +220,186 @@ def test_the_manual_shows_commands():
     assert {"getting-started.md", "benchmarks.md", "problems.md"} <= pages
 
 
-@pytest.mark.parametrize("name,command", _commands(), ids=[c for _, c in _commands()])
-def test_every_command_of_the_manual_works_as_written(name, command, monkeypatch, capsys):
-    words = shlex.split(command)
+def _unique_commands() -> list[tuple[str, str]]:
+    """:func:`_commands` with a command that several pages show kept once (its first page)."""
+    return list({command: (name, command) for name, command in reversed(_commands())}.values())[
+        ::-1
+    ]
+
+
+SCRIPT_MODES = ("--verify", "--scheduler", "--polish-only", "--env", "--problem")
+"""The flags that choose what a script does; a command's mode is its script and the first of
+these it gives (none: the script's default run)."""
+
+WORKERS_1 = ["--workers", "1", "--no-progress"]
+"""One process instead of one per core: every script gives the same results for any number
+of workers (tests/test_suite_compare.py checks serial = pool = Dask bit for bit), and a pool
+would start an interpreter per core."""
+
+SHRINK: dict[str, list[str]] = {
+    # the suite: the committed one is 6 problems x 16 configurations x 5 seeds at 20 x dim;
+    # one problem, two optimisers, one seed at 1 x dim go through the same suite code (store,
+    # per-problem tables, ranks, plots)
+    "compare.py": [
+        *("--problems", "paper", "--optimizers", "random,cmaes"),
+        *("--budget-per-dim", "1", "--seeds", "1", *WORKERS_1),
+    ],
+    # one environment or problem: two optimisers at 20 evaluations and one seed instead of
+    # every optimiser at 2000 and 5; the same run, tables and export
+    "compare.py --env": [
+        *("--optimizers", "random,cmaes", "--budget", "20", "--seeds", "1", *WORKERS_1),
+    ],
+    "compare.py --problem": ["--budget", "20", "--seeds", "1", *WORKERS_1],
+    # on a Dask cluster: the suite's shrink with a fixed budget (the command gives --budget)
+    "compare.py --scheduler": [
+        *("--problems", "paper", "--optimizers", "random,cmaes", "--budget", "20"),
+        *("--seeds", "1", "--no-progress"),
+    ],
+    # best-known searches: one CMA-ES start of 20 evaluations, no extra gradient start; each
+    # end is still polished and certified and stored as the command says (--out: the copy's
+    # file, since the default --out is the package data of the checkout the tests import)
+    "best_known.py --env": [
+        *("--budget", "20", "--starts", "1", "--gradient-starts", "0", *WORKERS_1),
+        *("--out", "{copy}/mount_env/problems/data/best_known.json"),
+    ],
+    "best_known.py --problem": [
+        *("--budget", "20", "--starts", "1", "--gradient-starts", "0", *WORKERS_1),
+        *("--out", "{copy}/mount_env/problems/data/best_known.json"),
+    ],
+    # the polish of the stored entries: the one of paper-admissible (--problem appends, so it
+    # selects one entry) and no extra gradient start; the same polish, certificate and store
+    "best_known.py --polish-only": [
+        *("--problem", "paper-admissible", "--gradient-starts", "0", *WORKERS_1),
+        *("--out", "{copy}/mount_env/problems/data/best_known.json"),
+    ],
+    # RL: a few training steps on two sub-environments, one held-out engine (start), the
+    # smallest budgets and one baseline seed; the same training, evaluation and report
+    "amortized.py": [
+        *("--train-steps", "ppo=32,sac=8", "--n-envs", "2", "--test-engines", "1"),
+        *("--budgets", "1", "--baseline-seeds", "1", "--no-progress"),
+    ],
+    "refinement.py": [
+        *("--steps", "2", "--train-steps", "ppo=32", "--n-envs", "2", "--test-starts", "1"),
+        *("--budget-multiples", "1", "--baseline-seeds", "1", "--no-progress"),
+    ],
+    # the calibration: one problem, 20 random designs and one CMA-ES run of each kind of 20
+    # evaluations instead of 5 problems, 5000 and 2 x 3000; the same statistics and tables
+    "calibrate_problems.py": [
+        *("--problems", "i4-car", "--random", "20", "--budget", "20", "--seeds", "1"),
+    ],
+}
+"""What a test appends to a long command of the manual (argparse keeps the last value of a
+repeated flag, so these win over the command's own). A mode not listed runs as written."""
+
+SHRUNK_VERIFY = {
+    "compare.py --verify": "compare.py",
+    "reproduce_paper.py --verify": "reproduce_paper.py",
+    "best_known.py --verify": "best_known.py",
+}
+"""Modes whose command reruns every committed run (a full suite: 22 minutes) with no flag to
+run less. The default suite runs the same code path on a small result of the same kind instead
+(:func:`_shrunk_verify`); tests marked slow run them as written."""
+
+
+@pytest.fixture
+def checkout(tmp_path, monkeypatch):
+    """The current directory: a copy of the checkout's tracked files, where a command of the
+    manual may write (out/, and results/ with --update) as in a fresh clone; the checkout's own
+    committed results are checked to be untouched."""
+    from test_outputs import GIT, tracked_copy
+
+    if GIT is None or not (ROOT / ".git").exists():
+        pytest.skip("needs git and a git checkout (the copy is of the tracked files)")
+    copy = tracked_copy(tmp_path / "checkout")
+    monkeypatch.chdir(copy)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    before = _committed_digest()
+    yield copy
+    assert _committed_digest() == before, "a manual command changed the checkout's results"
+
+
+def _committed_digest() -> dict[str, str]:
+    import hashlib
+
+    folders = [ROOT / "results", ROOT / "mount_env" / "problems" / "data"]
+    return {
+        str(path): hashlib.sha256(path.read_bytes()).hexdigest()
+        for folder in folders
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    }
+
+
+def _mode(script: str, argv: list[str]) -> str:
+    return " ".join([script, *[flag for flag in SCRIPT_MODES if flag in argv][:1]])
+
+
+def _script_words(command: str) -> list[str]:
+    words = [PLACEHOLDERS.get(w, w) for w in shlex.split(command)]
+    return [re.sub(r"tcp://HEAD:", "tcp://localhost:", w) for w in words]
+
+
+def _run_script(script: str, argv: list[str]) -> tuple[int, str, str]:
+    """``python experiments/SCRIPT ARGV`` in this process: the script file run as ``__main__``
+    (so its own imports and ``main``), its exit code and output."""
+    import contextlib
+    import io
+
+    path = Path("experiments") / script
+    assert path.is_file(), f"{path} does not exist"
+    out, err = io.StringIO(), io.StringIO()
+    saved = sys.argv
+    sys.argv = [str(path), *argv]
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                runpy.run_path(str(path), run_name="__main__")
+                code = 0
+            except SystemExit as stop:
+                code = 0 if stop.code is None else stop.code
+    finally:
+        sys.argv = saved
+    return code, out.getvalue(), err.getvalue()
+
+
+def _runs(script: str, argv: list[str]) -> str:
+    code, out, err = _run_script(script, argv)
+    assert code == 0, (script, argv, err[-3000:])
+    assert "Traceback" not in err, err[-3000:]
+    return out
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("name,command", _unique_commands(), ids=[c for _, c in _unique_commands()])
+def test_every_command_of_the_manual_runs(name, command, checkout, monkeypatch, capsys):
+    """Each command runs end to end from a copy of the checkout: as written when it is quick,
+    with :data:`SHRINK`'s flags appended when it is long (its as-written run is marked slow)."""
+    words = _script_words(command)
     if words[0] == "make":
+        # make test is the test command itself; make compare is compare.py --verify
+        # results/suite, which reruns all 330 runs and takes no flag to run fewer (ARGS only
+        # passes execution flags): its recipe is checked here, and that very command runs
+        # shrunk and, marked slow, as written
         result = subprocess.run(
             ["make", "-n", *words[1:]], capture_output=True, text=True, cwd=ROOT, timeout=60
         )
         assert result.returncode == 0, result.stderr
+        if words[1:] == ["compare"]:
+            assert "experiments/compare.py --verify results/suite" in result.stdout
         return
     if words[:2] == ["pip", "install"]:
-        _check_pip(words[2:])
+        _check_pip(words[2:])  # installing is make setup's work; tests/test_wheel.py installs
         return
     if words[0] == "dask":
-        assert words[1] in ("scheduler", "worker")
-        if importlib.util.find_spec("distributed") is None:
-            pytest.skip("Dask's distributed is not installed")
+        _check_dask(words)
         return
     assert Path(words[0]).name == "python", command
-    words = [PLACEHOLDERS.get(w, w) for w in words[1:]]
-    words = [re.sub(r"tcp://HEAD:", "tcp://localhost:", w) for w in words]
-    if words[:2] == ["-m", "rl_zoo3.train"]:  # trained for real in tests/test_rl_zoo.py
-        assert importlib.util.find_spec("rl_zoo3") is not None
+    words = words[1:]
+    if words[:2] == ["-m", "rl_zoo3.train"]:
+        # tests/test_rl_zoo.py trains this very line of the manual (plus -n 128 --seed 0)
+        from test_rl_zoo import _readme_command
+
+        assert _readme_command()[1:] == words
         return
     if words[:2] == ["-m", "mount_env"]:
         from mount_env import __main__ as cli
@@ -250,7 +408,186 @@ def test_every_command_of_the_manual_works_as_written(name, command, monkeypatch
         shown = {"evaluate": "µm", "sensitivity": "largest effects on the value"}[words[2]]
         assert shown in capsys.readouterr().out
         return
-    _parse_as_the_script_does(ROOT / words[0], words[1:], monkeypatch)
+    assert words[0].startswith("experiments/"), command
+    script, argv = Path(words[0]).name, words[1:]
+    _register_the_example_problem(monkeypatch)
+    mode = _mode(script, argv)
+    if mode in SHRUNK_VERIFY:
+        _shrunk_verify(mode, argv, checkout)
+        return
+    if mode == "compare.py --scheduler":
+        # needs a Dask cluster at HEAD: the slow test below starts one with the manual's
+        # commands and runs this one there; here its settings go through compare.py's checks
+        from mount_env.benchmark import comparison
+
+        comparison.parse_args([*argv, *SHRINK[mode]])
+        return
+    extra = [flag.format(copy=checkout) for flag in SHRINK.get(mode, [])]
+    _runs(script, [*argv, *extra])
+    _check_outputs(script, [*argv, *extra])
+
+
+def _check_outputs(script: str, argv: list[str]) -> None:
+    """The files the run promises are there."""
+
+    def last(flag: str, default: str) -> Path:
+        values = [argv[i + 1] for i, word in enumerate(argv[:-1]) if word == flag]
+        return Path(values[-1] if values else default)
+
+    if "--verify" in argv:
+        return
+    if script == "compare.py":
+        suite = not {"--env", "--problem"} & set(argv)
+        out = last("--out", "out/suite" if suite else "out/compare")
+        assert (out / "results.md").is_file() and (out / "runs.jsonl").is_file()
+        if "--export" in argv:
+            folder = Path(argv[argv.index("--export") + 2])
+            assert any(folder.rglob("*.json")), f"no IOH export in {folder}"
+    elif script == "best_known.py":
+        assert last("--out", "").is_file()
+    elif script in ("amortized.py", "refinement.py"):
+        out = last("--out", f"out/{script.removesuffix('.py')}")
+        assert (out / "results.json").is_file() and (out / "results.md").is_file()
+    elif script == "calibrate_problems.py":
+        out = last("--out", "out/problems")
+        assert (out / "calibration.json").is_file() and (out / "calibration.md").is_file()
+    elif script == "plot_engines.py":
+        out = last("--out", "out/engines")
+        assert (out / "i4-car-pressure.png").is_file() and (out / "i4-car-spectrum.png").is_file()
+
+
+def _shrunk_verify(mode: str, argv: list[str], copy: Path) -> None:
+    """``--verify DIR`` (or best_known.py's ``--verify``) on a small result of DIR's kind: the
+    committed DIR's own settings are read, a run of them shrunk by :data:`SHRINK` makes the
+    small result, and the command's verify then reruns and checks that one."""
+    script = SHRUNK_VERIFY[mode]
+    if script == "best_known.py":
+        # the committed file with two of its entries: each re-evaluated as --verify does
+        stored = copy / "mount_env" / "problems" / "data" / "best_known.json"
+        entries = json.loads(stored.read_text(encoding="utf-8"))
+        small = copy / "out" / "docs" / "best_known.json"
+        small.parent.mkdir(parents=True)
+        keep = ("paper-admissible", "mount_env/EngineMount-v0")
+        small.write_text(json.dumps({k: entries[k] for k in keep}), encoding="utf-8")
+        out = _runs(script, [*argv, "--out", str(small)])
+        assert out.count("agrees") >= 2 * len(keep), out
+        return
+    committed = Path(argv[argv.index("--verify") + 1])
+    small = copy / "out" / "docs" / committed.name
+    if script == "compare.py":
+        from mount_env.benchmark import verify as checks
+
+        settings = checks.read_committed(committed)  # DIR is a compare.py result
+        shrink = SHRINK["compare.py" if settings.suite else "compare.py --env"]
+        _runs(script, [*settings.argv(), *shrink, "--out", str(small)])
+    else:
+        from mount_env.benchmark import paper
+
+        md = (committed / "paper.md").read_text(encoding="utf-8")
+        assert paper._HEADER.search(md), f"{committed}/paper.md: no settings line"
+        # the paper's sweep at 20 evaluations, one seed per cell, one run at P_c, P_m
+        small_run = ["--budget", "20", "--seeds", "1", "--runs", "1", *WORKERS_1]
+        _runs(script, [*small_run, "--out", str(small)])
+    rest = [word for word in argv if word not in ("--verify", str(committed))]
+    out = _runs(script, ["--verify", str(small), *rest, *WORKERS_1])
+    assert "Mode: **exact**" in out, out  # made here: the same versions and platform
+
+
+def _long(mode: str) -> list[tuple[str, str]]:
+    return [
+        (name, command)
+        for name, command in _unique_commands()
+        if command.startswith("python experiments/")
+        and _mode(Path(shlex.split(command)[1]).name, shlex.split(command)[2:]) == mode
+    ]
+
+
+@pytest.mark.slow  # minutes: best_known.py --verify 20 s, the paper 5 min, the suite 22+ min
+@pytest.mark.timeout(7200)
+@pytest.mark.parametrize(
+    "name,command",
+    [c for mode in SHRUNK_VERIFY for c in _long(mode)],
+    ids=[c for mode in SHRUNK_VERIFY for _, c in _long(mode)],
+)
+def test_every_verify_command_of_the_manual_runs_as_written(name, command, checkout):
+    """The commands that rerun committed results, exactly as the manual writes them: exit 0,
+    the rerun agrees. (The other long commands, a suite or best-known search or an RL training
+    as written, take hours: their committed results are those runs, with their provenance.)"""
+    words = _script_words(command)
+    out = _runs(Path(words[1]).name, words[2:])
+    assert "DIFFERS" not in out, out
+
+
+@pytest.mark.slow  # a Dask scheduler and 4 worker processes: about a minute of CPU
+@pytest.mark.timeout(600)
+def test_the_dask_commands_of_the_manual_run_a_comparison(checkout, tmp_path):
+    """The manual's three Dask lines on this machine (HEAD = localhost, a free port instead of
+    8786): the scheduler and the workers as written, compare.py with :data:`SHRINK`'s flags."""
+    import shutil
+    import socket
+
+    if importlib.util.find_spec("distributed") is None:
+        pytest.skip("Dask's distributed is not installed")
+    lines = [c for name, c in _unique_commands() if name == "benchmarks.md" and "8786" in c]
+    assert [line.split()[:2] for line in lines] == [
+        ["dask", "scheduler"],
+        ["dask", "worker"],
+        ["python", "experiments/compare.py"],
+    ]
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = str(probe.getsockname()[1])
+    scheduler_words, worker_words, compare_words = (
+        [w.replace("8786", port) for w in _script_words(line)] for line in lines
+    )
+    dask = shutil.which("dask", path=os.path.dirname(sys.executable)) or shutil.which("dask")
+    assert dask is not None, "the dask command line is not installed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    started = [
+        subprocess.Popen(
+            [dask, *words[1:]],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            cwd=tmp_path,
+        )
+        for words in (scheduler_words, worker_words)
+    ]
+    try:
+        _wait_for_port(int(port))  # compare.py refuses a scheduler that is not up yet
+        argv = [*compare_words[2:], *SHRINK["compare.py --scheduler"], "--worker-timeout", "120"]
+        _runs("compare.py", argv)
+    finally:
+        for process in reversed(started):
+            process.terminate()
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+    assert (checkout / "out" / "suite" / "results.md").is_file()
+
+
+def _wait_for_port(port: int, seconds: float = 60.0) -> None:
+    import socket
+    import time
+
+    end = time.monotonic() + seconds
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.2)
+
+
+def _check_dask(words: list[str]) -> None:
+    """The Dask commands' own flags are the CLI's (tests/test_suite_compare.py runs a suite on
+    a Dask cluster; the slow test below runs these commands)."""
+    assert words[1] in ("scheduler", "worker"), words
+    if importlib.util.find_spec("distributed") is None:
+        pytest.skip("Dask's distributed is not installed")
 
 
 def _check_pip(args: list[str]) -> None:
@@ -268,47 +605,6 @@ def _check_pip(args: list[str]) -> None:
                 assert extra in project["optional-dependencies"], f"no extra {extra!r}"
         else:
             assert (ROOT / arg).exists(), f"pip install {arg}: no such path"
-
-
-class _Parsed(BaseException):
-    """Raised instead of running the script, once its parser accepted the flags."""
-
-
-PARSE_ARGS = {
-    "compare.py": "mount_env.benchmark.comparison",
-    "best_known.py": "mount_env.benchmark.best_known",
-    "reproduce_paper.py": "mount_env.benchmark.paper",
-    "amortized.py": "mount_env.benchmark.amortized",
-    "refinement.py": "mount_env.benchmark.refinement",
-}
-"""The scripts whose settings checks (problem names, optimiser options, output rules) sit in a
-``parse_args`` of their module: the command goes through it whole."""
-
-
-def _parse_as_the_script_does(script: Path, argv: list[str], monkeypatch) -> None:
-    assert script.is_file(), f"{script.relative_to(ROOT)} does not exist"
-    _register_the_example_problem(monkeypatch)
-    if script.name in ("amortized.py", "refinement.py") and "--verify" in argv:
-        # --verify [--out DIR] reads every setting from DIR/results.json (verify_main)
-        rest = [a for a in argv if a != "--verify"]
-        assert rest == [] or (rest[0] == "--out" and len(rest) == 2), argv
-        folder = ROOT / (rest[1] if rest else "out/none")
-        assert not rest or (folder / "results.json").is_file(), f"{folder}: no results.json"
-        return
-    if script.name in PARSE_ARGS:
-        module = importlib.import_module(PARSE_ARGS[script.name])
-        module.parse_args(argv)  # raises ValueError (or exits 2) on a stale flag or value
-        return
-    original = argparse.ArgumentParser.parse_args
-
-    def parse_only(self, args=None, namespace=None):
-        original(self, args, namespace)
-        raise _Parsed
-
-    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parse_only)
-    monkeypatch.setattr(sys, "argv", [str(script), *argv])
-    with pytest.raises(_Parsed):
-        runpy.run_path(str(script), run_name="__main__")
 
 
 def _register_the_example_problem(monkeypatch) -> None:

@@ -163,20 +163,26 @@ RUN_FLAGS = {
 }
 
 
-@needs_git
-@pytest.mark.timeout(900)
-def test_quick_runs_of_every_script_leave_a_fresh_clone_clean(tmp_path):
-    """The tracked files of this checkout (as they are, uncommitted edits included) in a new
-    repository; each script run with its default output; ``git status --porcelain`` empty."""
-    clone = tmp_path / "clone"
+def tracked_copy(dest: Path) -> Path:
+    """``dest`` holding a copy of every file git tracks in this checkout, as it is now
+    (uncommitted edits included): a place where a script may write as in a fresh clone."""
     listed = subprocess.run(
         [GIT, "-C", str(ROOT), "ls-files", "-z"], capture_output=True, check=True
     ).stdout.decode()
     for name in filter(None, listed.split("\0")):
         source = ROOT / name
         if source.is_file():
-            (clone / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(source, clone / name)
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, dest / name)
+    return dest
+
+
+@needs_git
+@pytest.mark.timeout(900)
+def test_quick_runs_of_every_script_leave_a_fresh_clone_clean(tmp_path):
+    """The tracked files of this checkout (as they are, uncommitted edits included) in a new
+    repository; each script run with its default output; ``git status --porcelain`` empty."""
+    clone = tracked_copy(tmp_path / "clone")
 
     def git(*args: str) -> str:
         done = subprocess.run(
