@@ -2,16 +2,18 @@
 navigation, every Python block of every page runs, and every command it shows is one that works.
 
 Commands: a shell command of the manual (a ``sh``/``bash`` block or an inline ``python ...``
-span) is run through its own script's argument parser and settings checks, exactly as written
-(long runs are not started: the flags and values are what goes stale); ``python -m mount_env``
-runs for real; ``make`` targets run as ``make -n``; ``pip install`` names a path or an extra that
-exists; rl-zoo3's command is trained by tests/test_rl_zoo.py and the Dask commands need Dask.
+span) runs, its script's own file and ``main`` end to end, from a copy of the checkout where it
+may write: as written when it is quick, with the flags of :data:`SHRINK` appended when it is
+long (its as-written run is a slow test where that takes minutes, not hours); ``--verify DIR``
+of a full rerun checks DIR's settings and verifies a small result of the same kind.
+``python -m mount_env`` runs; ``make`` targets run as ``make -n``; ``pip install`` names a path
+or an extra that exists; rl-zoo3's command is trained by tests/test_rl_zoo.py, and the Dask
+commands start a cluster in a slow test (tests/test_suite_compare.py runs a suite on one).
 """
 
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import re
 import runpy
@@ -255,21 +257,23 @@ SHRINK: dict[str, list[str]] = {
         *("--problems", "paper", "--optimizers", "random,cmaes", "--budget", "20"),
         *("--seeds", "1", "--no-progress"),
     ],
-    # best-known searches: one CMA-ES start of 20 evaluations, no extra gradient start; each
-    # end is still polished and certified and stored as the command says (--out: the copy's
-    # file, since the default --out is the package data of the checkout the tests import)
+    # best-known searches: one CMA-ES start of 20 evaluations, stored as the command says, but
+    # no gradient polish: from so poor an end it is a long SLSQP descent (30-90 s); the polish
+    # and its certificate run in --polish-only's command, from a stored design. (--out: the
+    # copy's file, since the default --out is the package data of the checkout tests import)
     "best_known.py --env": [
-        *("--budget", "20", "--starts", "1", "--gradient-starts", "0", *WORKERS_1),
+        *("--budget", "20", "--starts", "1", "--no-polish", *WORKERS_1),
         *("--out", "{copy}/mount_env/problems/data/best_known.json"),
     ],
     "best_known.py --problem": [
-        *("--budget", "20", "--starts", "1", "--gradient-starts", "0", *WORKERS_1),
+        *("--budget", "20", "--starts", "1", "--no-polish", *WORKERS_1),
         *("--out", "{copy}/mount_env/problems/data/best_known.json"),
     ],
-    # the polish of the stored entries: the one of paper-admissible (--problem appends, so it
-    # selects one entry) and no extra gradient start; the same polish, certificate and store
+    # the polish of the stored entries: the paper environment's only (--env selects it), with
+    # no extra gradient start: 2 s where a constrained problem's polish takes 20-30 s; the
+    # same polish, certificate and store
     "best_known.py --polish-only": [
-        *("--problem", "paper-admissible", "--gradient-starts", "0", *WORKERS_1),
+        *("--env", "mount_env/EngineMount-v0", "--gradient-starts", "0", *WORKERS_1),
         *("--out", "{copy}/mount_env/problems/data/best_known.json"),
     ],
     # RL: a few training steps on two sub-environments, one held-out engine (start), the
@@ -294,7 +298,6 @@ repeated flag, so these win over the command's own). A mode not listed runs as w
 SHRUNK_VERIFY = {
     "compare.py --verify": "compare.py",
     "reproduce_paper.py --verify": "reproduce_paper.py",
-    "best_known.py --verify": "best_known.py",
 }
 """Modes whose command reruns every committed run (a full suite: 22 minutes) with no flag to
 run less. The default suite runs the same code path on a small result of the same kind instead
@@ -457,21 +460,10 @@ def _check_outputs(script: str, argv: list[str]) -> None:
 
 
 def _shrunk_verify(mode: str, argv: list[str], copy: Path) -> None:
-    """``--verify DIR`` (or best_known.py's ``--verify``) on a small result of DIR's kind: the
-    committed DIR's own settings are read, a run of them shrunk by :data:`SHRINK` makes the
-    small result, and the command's verify then reruns and checks that one."""
+    """``--verify DIR`` on a small result of DIR's kind: the committed DIR's own settings are
+    read, a run of them shrunk by :data:`SHRINK` makes the small result, and the command's
+    verify then reruns and checks that one."""
     script = SHRUNK_VERIFY[mode]
-    if script == "best_known.py":
-        # the committed file with two of its entries: each re-evaluated as --verify does
-        stored = copy / "mount_env" / "problems" / "data" / "best_known.json"
-        entries = json.loads(stored.read_text(encoding="utf-8"))
-        small = copy / "out" / "docs" / "best_known.json"
-        small.parent.mkdir(parents=True)
-        keep = ("paper-admissible", "mount_env/EngineMount-v0")
-        small.write_text(json.dumps({k: entries[k] for k in keep}), encoding="utf-8")
-        out = _runs(script, [*argv, "--out", str(small)])
-        assert out.count("agrees") >= 2 * len(keep), out
-        return
     committed = Path(argv[argv.index("--verify") + 1])
     small = copy / "out" / "docs" / committed.name
     if script == "compare.py":
@@ -481,13 +473,16 @@ def _shrunk_verify(mode: str, argv: list[str], copy: Path) -> None:
         shrink = SHRINK["compare.py" if settings.suite else "compare.py --env"]
         _runs(script, [*settings.argv(), *shrink, "--out", str(small)])
     else:
+        # Even a tiny reproduction costs 30 s, twice here (its report simulates the Table 4
+        # designs' transient and redraws every figure), and tests/test_reproduce_paper.py makes
+        # one: here DIR is checked to be a reproduction whose settings --verify reads; the
+        # slow test below runs the command as written (5 min).
         from mount_env.benchmark import paper
 
-        md = (committed / "paper.md").read_text(encoding="utf-8")
+        settings = paper.parse_args(argv)
+        md = (settings.committed / "paper.md").read_text(encoding="utf-8")
         assert paper._HEADER.search(md), f"{committed}/paper.md: no settings line"
-        # the paper's sweep at 20 evaluations, one seed per cell, one run at P_c, P_m
-        small_run = ["--budget", "20", "--seeds", "1", "--runs", "1", *WORKERS_1]
-        _runs(script, [*small_run, "--out", str(small)])
+        return
     rest = [word for word in argv if word not in ("--verify", str(committed))]
     out = _runs(script, ["--verify", str(small), *rest, *WORKERS_1])
     assert "Mode: **exact**" in out, out  # made here: the same versions and platform
@@ -502,7 +497,7 @@ def _long(mode: str) -> list[tuple[str, str]]:
     ]
 
 
-@pytest.mark.slow  # minutes: best_known.py --verify 20 s, the paper 5 min, the suite 22+ min
+@pytest.mark.slow  # minutes: the paper 1.5 min of CPU, the suite 45+ min
 @pytest.mark.timeout(7200)
 @pytest.mark.parametrize(
     "name,command",
