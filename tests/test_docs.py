@@ -476,7 +476,7 @@ def _shrunk_verify(mode: str, argv: list[str], copy: Path) -> None:
         # Even a tiny reproduction costs 30 s, twice here (its report simulates the Table 4
         # designs' transient and redraws every figure), and tests/test_reproduce_paper.py makes
         # one: here DIR is checked to be a reproduction whose settings --verify reads; the
-        # slow test below runs the command as written (5 min).
+        # slow test below runs the command as written (1.5 min).
         from mount_env.benchmark import paper
 
         settings = paper.parse_args(argv)
@@ -497,7 +497,7 @@ def _long(mode: str) -> list[tuple[str, str]]:
     ]
 
 
-@pytest.mark.slow  # minutes: the paper 1.5 min of CPU, the suite 45+ min
+@pytest.mark.slow  # measured on 2 busy cores: results/compare 16 min, results/paper 1.5 min
 @pytest.mark.timeout(7200)
 @pytest.mark.parametrize(
     "name,command",
@@ -513,7 +513,7 @@ def test_every_verify_command_of_the_manual_runs_as_written(name, command, check
     assert "DIFFERS" not in out, out
 
 
-@pytest.mark.slow  # a Dask scheduler and 4 worker processes: about a minute of CPU
+@pytest.mark.slow  # a Dask scheduler and 4 worker processes: 51 s on 2 busy cores
 @pytest.mark.timeout(600)
 def test_the_dask_commands_of_the_manual_run_a_comparison(checkout, tmp_path):
     """The manual's three Dask lines on this machine (HEAD = localhost, a free port instead of
