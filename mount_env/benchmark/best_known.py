@@ -876,7 +876,7 @@ def parse_args(argv: list[str] | None = None) -> BestKnownSettings | VerifyBestK
         "--local-check",
         action="store_true",
         help="with --verify: also start a finite-difference SLSQP search from every stored "
-        f"design and fail an entry it improves by more than {LOCAL_CHECK_GAIN:.1%} (minutes; "
+        f"design and fail an entry it improves by more than {LOCAL_CHECK_GAIN:.1%}% (minutes; "
         "the report ends with its provenance)",
     )
     add_execution_arguments(parser)

@@ -439,7 +439,7 @@ def _write_reports(
     targets = target_ladder(best_known, easy)
     rows = summarize(records, target)
 
-    table = markdown_table(rows, target, symbol, unit, wall_time_column=True)
+    table = markdown_table(rows, target, symbol, unit)
     budget = f"{settings.budget} evaluations per run"
     if settings.budget_per_dim is not None:
         budget = f"{settings.budget_per_dim} × dim = {budget}"
@@ -452,10 +452,8 @@ def _write_reports(
         f"- median {symbol} of a uniformly random design: {easy:.1f} {unit}",
         f"- median {symbol} [IQR] is over seeds; the p-value is the two-sided Mann–Whitney "
         f"rank-sum test of each optimiser's best {symbol} against the best optimiser's",
-        "- median wall time / run: on the machine that made the table (its provenance below), "
-        "each run's optimisation alone; not reproducible, so it is not in `results.csv` and "
-        "`--verify` does not compare it (`timings.md` beside this file, not committed, has more "
-        "digits)",
+        "- wall times depend on the machine: they are in `timings.md` and `timings.csv` beside "
+        "this file, which are not committed",
         "",
         table,
         "![convergence](convergence.png)",
