@@ -380,7 +380,7 @@ def test_every_command_of_the_manual_runs(name, command, checkout, monkeypatch, 
     words = _script_words(command)
     if words[0] == "make":
         # make test is the test command itself; make compare is compare.py --verify
-        # results/suite, which reruns all 330 runs and takes no flag to run fewer (ARGS only
+        # results/suite, which reruns all 360 runs and takes no flag to run fewer (ARGS only
         # passes execution flags): its recipe is checked here, and that very command runs
         # shrunk and, marked slow, as written
         result = subprocess.run(
@@ -670,3 +670,14 @@ def test_car_space_is_public_and_its_example_runs():
     assert test.examples, "car_space's docstring has an example"
     result = doctest.DocTestRunner().run(test)
     assert result.failed == 0 and result.attempted >= 3
+
+
+def test_the_stated_number_of_suite_runs_is_the_committed_suite_s():
+    import csv
+
+    with open(ROOT / "results" / "suite" / "results.csv", encoding="utf-8") as handle:
+        runs = sum(int(row["runs"]) for row in csv.DictReader(handle))
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    benchmarks = page("benchmarks.md")
+    assert f"`make compare` reruns all {runs}\n" in readme or f"reruns all {runs} " in readme
+    assert f"): {runs} runs in one resumable store" in " ".join(benchmarks.split())
