@@ -38,6 +38,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -509,19 +510,25 @@ def _check_report_path(path: Path) -> None:
         raise ValueError(f"--report: {path} is a folder, so the report cannot be written there")
 
 
-def _committed_runs(path: Path, specs: list[JobSpec]) -> list[dict[str, Any]]:
-    """The valid records of ``specs`` in the committed store ``path``, read without repairing it
-    (a bad line is skipped: its run is simply redone in the scratch store)."""
+def _valid_records(path: Path) -> Iterator[dict[str, Any]]:
+    """The valid records of the committed store ``path`` (none if it is absent), read without
+    repairing it: a bad line is skipped (its run is simply redone in the scratch store)."""
     if not path.is_file():
-        return []
-    wanted = {spec.key for spec in specs}
-    found: dict[str, dict[str, Any]] = {}
+        return
     for line in path.read_text(encoding="utf-8").splitlines():
         try:
             record = json.loads(line)
             check_record(record)
         except ValueError:
             continue
+        yield record
+
+
+def _committed_runs(path: Path, specs: list[JobSpec]) -> list[dict[str, Any]]:
+    """The valid records of ``specs`` in the committed store ``path``, the first one per key."""
+    wanted = {spec.key for spec in specs}
+    found: dict[str, dict[str, Any]] = {}
+    for record in _valid_records(path):
         if record["key"] in wanted:
             found.setdefault(record["key"], record)
     return list(found.values())
@@ -531,15 +538,8 @@ def _committed_starts(path: Path, target: Target) -> list[dict[str, Any]]:
     """The CMA-ES starts of ``target`` at its budget in the store ``path``, one per seed,
     matched by what they ran (problem or env, optimiser, budget) rather than by key: a key
     also covers the optimiser's resolved options, which grew since those starts ran."""
-    if not path.is_file():
-        return []
     found: dict[int, dict[str, Any]] = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            record = json.loads(line)
-            check_record(record)
-        except ValueError:
-            continue
+    for record in _valid_records(path):
         same = (record.get("env_id") or "") == target.env_id and (
             target.env_id or record.get("problem") == target.name
         )

@@ -24,6 +24,7 @@ optimum tie to about 1e-5 relative, and :func:`polish` keeps every g at about âˆ
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.optimize import nnls
@@ -157,11 +158,35 @@ point a round stops at, converged or not, is feasible: SLSQP's iterates meet the
 only to about 1e-6."""
 
 
-def _local_solve(problem, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, iterations: int):
-    """One SLSQP solve of the epigraph form from ``x0`` within [lower, upper] (normalised)."""
+def _epigraph_slsqp(at, x0: np.ndarray, lower, upper, iterations: int, margin: float):
+    """SciPy's SLSQP on the epigraph form (min t: every piece/ref <= t, every g <= -margin) from
+    ``x0`` within [lower, upper] (normalised), ``at(x)`` giving the pieces, constraints and their
+    jacobians of one design as a GradientValues does; ref is the start's largest |piece|. The
+    solver shared by :func:`polish` (exact jacobians) and :func:`finite_difference_check`."""
     from scipy.optimize import minimize
 
-    dim = problem.dim
+    from optimizers.gradient import epigraph_constraints
+
+    dim = x0.shape[0]
+    start = at(x0)
+    ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
+    ineq, ineq_jac = epigraph_constraints(at, dim, ref, margin)
+    e_t = np.zeros(dim + 1)
+    e_t[dim] = 1.0
+    return minimize(
+        lambda z: float(z[-1]),
+        np.append(x0, float(np.max(start.pieces[0])) / ref),
+        jac=lambda z: e_t,
+        method="SLSQP",
+        bounds=[(float(lo), float(hi)) for lo, hi in zip(lower, upper, strict=True)]
+        + [(None, None)],
+        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
+        options={"maxiter": iterations, "ftol": 1e-14},
+    )
+
+
+def _local_solve(problem, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, iterations: int):
+    """One SLSQP solve of the epigraph form from ``x0`` within [lower, upper] (normalised)."""
     cache: dict[bytes, object] = {}
 
     def at(x: np.ndarray):
@@ -172,26 +197,8 @@ def _local_solve(problem, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
             cache[key] = problem.value_and_gradient(x[None, :])
         return cache[key]
 
-    start = at(x0)
-    ref = max(float(np.max(np.abs(start.pieces))), 1e-12)
-
-    from optimizers.gradient import epigraph_constraints
-
-    ineq, ineq_jac = epigraph_constraints(at, dim, ref, POLISH_MARGIN)
-
-    e_t = np.zeros(dim + 1)
-    e_t[dim] = 1.0
-    result = minimize(
-        lambda z: float(z[-1]),
-        np.append(x0, float(start.value[0]) / ref),
-        jac=lambda z: e_t,
-        method="SLSQP",
-        bounds=[(float(lo), float(hi)) for lo, hi in zip(lower, upper, strict=True)]
-        + [(None, None)],
-        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
-        options={"maxiter": iterations, "ftol": 1e-14},
-    )
-    return np.clip(result.x[:dim], lower, upper), str(result.message)
+    result = _epigraph_slsqp(at, x0, lower, upper, iterations, POLISH_MARGIN)
+    return np.clip(result.x[: problem.dim], lower, upper), str(result.message)
 
 
 POLISH_RADIUS = 1.0
@@ -299,8 +306,6 @@ def finite_difference_check(
     difference stencils alike) is a candidate, as in a budgeted run; only feasible ones (every
     g â‰¤ 0) count. Deterministic.
     """
-    from scipy.optimize import minimize
-
     from .core import _PIECES_FIELD
 
     dim = problem.dim
@@ -322,9 +327,9 @@ def finite_difference_check(
         best["count"] += n
         return pieces, g
 
-    cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+    cache: dict[bytes, SimpleNamespace] = {}
 
-    def at(x: np.ndarray) -> tuple[np.ndarray, ...]:
+    def at(x: np.ndarray) -> SimpleNamespace:
         key = np.asarray(x, dtype=float).tobytes()
         if key not in cache:
             cache.clear()
@@ -333,35 +338,17 @@ def finite_difference_check(
             h = np.where(x + step > 1.0, -step, step)
             stencil = np.vstack([x, x + np.diag(h), x - np.diag(h)])
             pieces, g = values(stencil)
-            dp = (pieces[1 : dim + 1] - pieces[dim + 1 :]).T / (2.0 * h)
-            dg = (g[1 : dim + 1] - g[dim + 1 :]).T / (2.0 * h)
-            cache[key] = (pieces[0], dp, g[0], dg)
+            cache[key] = SimpleNamespace(  # the fields of a GradientValues of one design
+                pieces=pieces[:1],
+                pieces_jacobian=((pieces[1 : dim + 1] - pieces[dim + 1 :]).T / (2.0 * h))[None],
+                constraint_pieces=g[:1],
+                constraint_pieces_jacobian=((g[1 : dim + 1] - g[dim + 1 :]).T / (2.0 * h))[None],
+            )
         return cache[key]
 
-    p0, _, _, _ = at(x0)
-    ref = max(float(np.max(np.abs(p0))), 1e-12)
     start_value = float(problem.evaluate(np.asarray(design, dtype=float)).value[0])
-
-    def ineq(z: np.ndarray) -> np.ndarray:
-        p, _, g, _ = at(z[:dim])
-        return np.concatenate([z[dim] - p / ref, -g])
-
-    def ineq_jac(z: np.ndarray) -> np.ndarray:
-        _, dp, _, dg = at(z[:dim])
-        top = np.column_stack([-dp / ref, np.ones(dp.shape[0])])
-        return np.vstack([top, np.column_stack([-dg, np.zeros(dg.shape[0])])])
-
-    e_t = np.zeros(dim + 1)
-    e_t[dim] = 1.0
-    result = minimize(
-        lambda z: float(z[-1]),
-        np.append(x0, float(p0.max()) / ref),
-        jac=lambda z: e_t,
-        method="SLSQP",
-        bounds=[(-1.0, 1.0)] * dim + [(None, None)],
-        constraints=[{"type": "ineq", "fun": ineq, "jac": ineq_jac}],
-        options={"maxiter": iterations, "ftol": 1e-14},
-    )
+    box = np.ones(dim)
+    result = _epigraph_slsqp(at, x0, -box, box, iterations, 0.0)
     values(np.clip(result.x[:dim], -1.0, 1.0)[None, :])  # the end point is a candidate too
     value = min(best["value"], start_value)
     x = best["x"] if best["value"] < start_value else x0
