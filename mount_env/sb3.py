@@ -211,10 +211,7 @@ def batched(venv: VecEnv) -> VecEnv:
     if files and (len(files) != len(monitors) or len(folders) != 1):
         raise ValueError(f"batched: the Monitors write {files}, not one file each in one folder")
 
-    vector = gym.make_vec(
-        spec.id, num_envs=venv.num_envs, vectorization_mode="vector_entry_point", **spec.kwargs
-    )
-    adapter = MountVecEnv(vector)
+    adapter = make_vec_env(spec.id, venv.num_envs, monitor=False, **spec.kwargs)
     for name in ("observation_space", "action_space"):
         if getattr(adapter, name) != getattr(venv, name):
             adapter.close()
