@@ -371,10 +371,12 @@ def _polish_job(name: str, x0: list[float]) -> dict[str, Any]:
     return {"design": list(result.design), "value": result.value, "feasible": feasible}
 
 
+def _scenario_labels(problem: Any) -> list[str]:
+    return list(problem.scenario_labels or (f"scenario {s}" for s in range(len(problem.scenarios))))
+
+
 def _piece_labels(problem: Any) -> list[str]:
-    labels = problem.scenario_labels or tuple(
-        f"scenario {s}" for s in range(len(problem.scenarios))
-    )
+    labels = _scenario_labels(problem)
     return [f"{label}, mount {i + 1}" for label in labels for i in range(problem.space.n_mounts)]
 
 
@@ -422,11 +424,7 @@ def polish_starts(
     report = certify(problem, np.asarray(best["design"]))
     labels = _piece_labels(problem)
     names = [
-        f"{label}: {c}"
-        for label in (
-            problem.scenario_labels or [f"scenario {s}" for s in range(len(problem.scenarios))]
-        )
-        for c in problem.constraint_names
+        f"{label}: {c}" for label in _scenario_labels(problem) for c in problem.constraint_names
     ]
     out["best"] = best
     out["starts_within_1pct"] = sum(e["value"] <= best["value"] * 1.01 for e in feasible)
@@ -452,8 +450,9 @@ def _with_polish(entry: dict[str, Any], polished: dict[str, Any], key: str) -> d
 
 
 def _polish_only(target: Target, out: Path, settings: BestKnownSettings, protected: bool) -> str:
-    """``--polish-only`` for one target: its stored design and the gradient starts polished; the
-    entry gains the polish record (and the polished design when that is better)."""
+    """``--polish-only`` for one target: its stored design, its committed CMA-ES starts and the
+    gradient starts polished; the entry gains the polish record (and the polished design when
+    that is better)."""
     entries = _checked_out(out)
     old = entries.get(target.name)
     if not isinstance(old, dict) or old.get("design") is None:
