@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 import tomllib
 import yaml
+from test_outputs import TINY_AMORTIZED, TINY_REFINEMENT
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -276,16 +277,10 @@ SHRINK: dict[str, list[str]] = {
         *("--env", "mount_env/EngineMount-v0", "--gradient-starts", "0", *WORKERS_1),
         *("--out", "{copy}/mount_env/problems/data/best_known.json"),
     ],
-    # RL: a few training steps on two sub-environments, one held-out engine (start), the
-    # smallest budgets and one baseline seed; the same training, evaluation and report
-    "amortized.py": [
-        *("--train-steps", "ppo=32,sac=8", "--n-envs", "2", "--test-engines", "1"),
-        *("--budgets", "1", "--baseline-seeds", "1", "--no-progress"),
-    ],
-    "refinement.py": [
-        *("--steps", "2", "--train-steps", "ppo=32", "--n-envs", "2", "--test-starts", "1"),
-        *("--budget-multiples", "1", "--baseline-seeds", "1", "--no-progress"),
-    ],
+    # RL: the tiny settings of the fresh-clone test (a few training steps, one held-out engine
+    # or start, the smallest budget); the same training, evaluation and report
+    "amortized.py": [*TINY_AMORTIZED, "--no-progress"],
+    "refinement.py": [*TINY_REFINEMENT, "--no-progress"],
     # the calibration: one problem, 20 random designs and one CMA-ES run of each kind of 20
     # evaluations instead of 5 problems, 5000 and 2 x 3000; the same statistics and tables
     "calibrate_problems.py": [

@@ -133,6 +133,18 @@ def test_update_lets_a_script_write_into_committed_results():
 # --- a fresh clone stays clean -----------------------------------------------------------------
 
 
+TINY_REFINEMENT = [
+    *("--steps", "2", "--train-steps", "ppo=32", "--n-envs", "2", "--test-starts", "1"),
+    *("--budget-multiples", "1", "--baseline-seeds", "1"),
+]
+"""refinement.py in seconds: a few training steps on two sub-environments, one test start, the
+smallest budget and one baseline seed; the same training, evaluation and report."""
+TINY_AMORTIZED = [
+    *("--train-steps", "ppo=32,sac=8", "--n-envs", "2", "--test-engines", "1"),
+    *("--budgets", "1", "--baseline-seeds", "1"),
+]
+"""amortized.py in seconds, as :data:`TINY_REFINEMENT` (one held-out engine)."""
+
 QUICK_RUNS = [
     # the issue's search: a worse D than the committed one must leave results/best_known.json
     ["experiments/best_known.py", "--env", "mount_env/EngineMount-v0", "--budget", "10"],
@@ -141,16 +153,8 @@ QUICK_RUNS = [
     ["experiments/reproduce_paper.py", "--budget", "20", "--seeds", "1", "--runs", "1"],
     ["experiments/calibrate_problems.py", "--problems", "i4-car", "--random", "20"],
     ["experiments/plot_engines.py"],
-    [
-        "experiments/refinement.py",
-        *("--steps", "2", "--train-steps", "ppo=32", "--n-envs", "2", "--test-starts", "1"),
-        *("--budget-multiples", "1", "--baseline-seeds", "1"),
-    ],
-    [
-        "experiments/amortized.py",
-        *("--train-steps", "ppo=32,sac=8", "--n-envs", "2", "--test-engines", "1"),
-        *("--budgets", "1", "--baseline-seeds", "1"),
-    ],
+    ["experiments/refinement.py", *TINY_REFINEMENT],
+    ["experiments/amortized.py", *TINY_AMORTIZED],
 ]
 RUN_FLAGS = {
     "best_known.py": ["--starts", "1", "--workers", "1", "--no-progress", "--no-polish"],
