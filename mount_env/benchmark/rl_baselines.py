@@ -1,0 +1,1108 @@
+"""RL against the baselines it must beat, on a family of engines whose optimum moves (issue 21).
+
+The earlier amortisation results (:mod:`.amortized`) trained one seed per algorithm on a family
+whose optimum barely moves: the base problem's best-known design, applied unchanged, beat every
+policy there. This experiment asks the question so that the answer can be trusted:
+
+- **The family** is ``i4-car`` on ``EngineMountRandomized-v0`` with wide ranges
+  (:data:`TRAIN_RANGES`: crank speed ×0.6–1.5 of every scenario, masses, gas pressure and damping),
+  so that one engine's best design is not another's. How much amortisation is possible at all is
+  the **fixed-design gap**: the median gap of the nominal best-known design on the test engines.
+- **Splits** (CARL's convention of named context sets): training engines come from the training
+  environments' own random stream (``make_vec_env`` seeds ``seed + i``); ``validation`` engines
+  (reset seeds 5 000 000 + i) draw the learning curves; ``id`` test engines (10 000 000 + i) are
+  drawn from the training ranges; ``ood`` test engines (20 000 000 + i) from
+  :data:`OOD_RANGES`, every varied factor outside its training range.
+- **Strong references** per test engine: the best feasible value of three CMA-ES runs of 3000
+  evaluations, the exact-gradient trust-region polish (:func:`~mount_env.problems.certify.polish`)
+  of the best CMA-ES end and of the nominal design, and every design evaluated here.
+- **Baselines at the policies' budget** (one evaluation per engine): the box centre, the nominal
+  best-known design, random search with one evaluation, and each algorithm's untrained policy
+  (the seeded network before any step). A learned policy's claim is stated against the best of
+  them.
+- **Learned designs**: PPO and SAC with the shipped rl-zoo3 hyperparameters
+  (``mount_env/hyperparams/{ppo,sac}.yml``, the ``EngineMountRandomized-v0`` entries), trained on
+  ``reward="log"``; and a network trained through the physics gradient
+  (:mod:`.physics_policy`) at SAC's number of simulator calls. Five training seeds each.
+- **Statistics**: per (run, engine) the score q = reference / penalised value (1 at the reference,
+  ½ for twice its peak; an infeasible design's large penalised value gives a small q). The
+  interquartile mean (rliable's ``aggregate_iqm``) over runs × engines, with a 95 % stratified
+  percentile bootstrap (runs resampled within each engine, SciPy's ``bootstrap`` with one sample
+  per engine), and performance profiles. rliable's own bootstrap (``rliable.library``) cannot be
+  used with this environment's pandas 3: its arch ≤ 7 fails to import and arch 8 rejects its
+  ``random_state`` argument.
+- **Break-even** per (run, engine): the exact number of evaluations after which a CMA-ES run's
+  best feasible value so far is at least as good as the policy's design (from the lossless
+  traces), the median over the CMA-ES seeds; "> 3000" when the median run never gets there. No
+  amortisation is claimed for a run whose designs are not all feasible.
+
+Everything is resumable: reference runs and polishes go to ``out/runs.jsonl`` (a rerun skips the
+finished ones), trained networks to ``out/policies/`` with what they were trained on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mount_env._help import HelpFormatter
+
+from ..envs import EngineRanges
+from ._policy_experiments import (
+    _hash,
+    _jsonable,
+    _quiet_torch,
+    evaluate_design,
+    make_env,
+    rank_key,
+    write_results,
+)
+from .jobs import script_main
+from .outputs import add_update_flag, default_out, resolve_out
+from .report import _save as save_figure
+from .report import simple_markdown_table
+from .store import RunStore, StoreError, atomic_output, atomic_write_text
+
+__all__ = [
+    "OOD_RANGES",
+    "SPLITS",
+    "TRAIN_RANGES",
+    "RLBaselineSettings",
+    "break_even_evaluations",
+    "iqm_interval",
+    "main",
+    "parse_args",
+    "performance_profile",
+    "run",
+    "zoo_hyperparameters",
+]
+
+ENV_ID = "mount_env/EngineMountRandomized-v0"
+PROBLEM = "i4-car"
+VERSION = 1
+"""Bumped whenever a change alters what a stored run or a saved policy means."""
+
+TRAIN_RANGES = EngineRanges(
+    speed=(0.6, 1.5),
+    rotating_mass=(0.8, 1.25),
+    reciprocating_mass=(0.6, 1.6),
+    gas_pressure=(0.5, 2.0),
+    mount_stiffness=(1.0, 1.0),
+    mount_damping=(0.5, 2.0),
+)
+"""The training (and in-distribution test) family. The speed factor scales all five scenarios of
+``i4-car`` (idle to high speed), so ×0.6–1.5 moves every excitation order across the mounts'
+resonances; the mount stiffness factor stays 1 because the car's design variables include the
+mounts' local stiffness, which replace the engine's."""
+
+OOD_RANGES = EngineRanges(
+    speed=(1.5, 1.8),
+    rotating_mass=(1.25, 1.4),
+    reciprocating_mass=(1.6, 2.0),
+    gas_pressure=(2.0, 2.5),
+    mount_stiffness=(1.0, 1.0),
+    mount_damping=(2.0, 3.0),
+)
+"""The out-of-distribution test family: every factor that varies lies outside (above) its
+training range: faster, heavier, more loaded and more damped engines than any seen in training."""
+
+SPLITS: Mapping[str, tuple[EngineRanges, int]] = {
+    "id": (TRAIN_RANGES, 10_000_000),
+    "ood": (OOD_RANGES, 20_000_000),
+}
+"""Test splits: their ranges and the first reset seed of their engines."""
+VALIDATION_SEED_BASE = 5_000_000
+"""First reset seed of the validation engines (training ranges) of the learning curves."""
+
+ALGORITHMS = ("ppo", "sac")
+REFERENCE_OPTIMIZERS = ("cmaes", "random")
+DEFAULT_OUT = default_out("rl-baselines")
+
+
+def _default_steps() -> dict[str, int]:
+    return {"ppo": 100_000, "sac": 30_000}
+
+
+@dataclass(frozen=True)
+class RLBaselineSettings:
+    """Everything the experiment depends on (validated; ValueError names the field).
+
+    The defaults follow the shipped rl-zoo3 files (PPO 1e5 steps, SAC 3e4) and take about an hour
+    of one core: 10 trainings of 3–4 minutes, 24 engines × (3 CMA-ES and 3 random-search runs of
+    3000 evaluations and two polishes) of about a minute each.
+    """
+
+    algorithms: tuple[str, ...] = ALGORITHMS
+    train_steps: Mapping[str, int] = field(default_factory=_default_steps)
+    physics_evaluations: int = 30_000
+    """Simulator calls of the physics-gradient network (0: none); by default SAC's steps."""
+    train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    n_test: int = 12
+    """Engines per test split."""
+    n_validation: int = 8
+    curve_points: int = 10
+    reference_budget: int = 3000
+    reference_seeds: tuple[int, ...] = (0, 1, 2)
+    polish_rounds: int = 8
+    out: Path = DEFAULT_OUT
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        algorithms = tuple(self.algorithms)
+        for name in algorithms:
+            if name not in ALGORITHMS:
+                raise ValueError(f"algorithms: {name!r} is not one of {list(ALGORITHMS)}")
+        object.__setattr__(self, "algorithms", algorithms)
+        steps = dict(self.train_steps)
+        for name in algorithms:
+            value = steps.get(name)
+            if not _is_int(value) or value < 1:
+                raise ValueError(f"train_steps[{name!r}] must be an integer >= 1, got {value!r}")
+        object.__setattr__(self, "train_steps", {k: int(steps[k]) for k in algorithms})
+        for name, low in (
+            ("physics_evaluations", 0),
+            ("n_test", 1),
+            ("n_validation", 1),
+            ("curve_points", 1),
+            ("reference_budget", 2),
+            ("polish_rounds", 0),
+        ):
+            value = getattr(self, name)
+            if not _is_int(value) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        for name in ("train_seeds", "reference_seeds"):
+            seeds = tuple(getattr(self, name))
+            if not seeds or not all(_is_int(s) and 0 <= s < 1_000_000 for s in seeds):
+                raise ValueError(
+                    f"{name} must be a non-empty list of integers in [0, 1000000), got {seeds!r}"
+                )
+            if len(set(seeds)) != len(seeds):
+                raise ValueError(f"{name} must not repeat a seed, got {seeds!r}")
+            object.__setattr__(self, name, tuple(int(s) for s in seeds))
+        if max(self.train_seeds) + 64 > VALIDATION_SEED_BASE:  # pragma: no cover - bounded above
+            raise ValueError("train_seeds must stay below the validation seeds")
+        object.__setattr__(self, "out", Path(self.out))
+
+    def identity(self) -> dict[str, Any]:
+        """What decides the engines and the reference runs (part of every stored record)."""
+        ranges = {
+            split: {n: list(getattr(r, n)) for n in EngineRanges.names()}
+            for split, (r, _) in {"train": (TRAIN_RANGES, 0), **SPLITS}.items()
+        }
+        return {"version": VERSION, "env_id": ENV_ID, "problem": PROBLEM, "ranges": ranges}
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(
+            {
+                **self.identity(),
+                **{
+                    f.name: getattr(self, f.name)
+                    for f in dataclasses.fields(self)
+                    if f.name not in ("out", "progress")
+                },
+            }
+        )
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _say(settings: RLBaselineSettings, text: str) -> None:
+    if settings.progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+# --- engines --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Family:
+    """The two attributes :func:`.amortized.held_out` reads of its settings."""
+
+    ranges: EngineRanges
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return {"problem": PROBLEM, "ranges": self.ranges}
+
+
+def engines(ranges: EngineRanges, seeds: Sequence[int]) -> list[Any]:
+    """The engines ``reset(seed=s)`` draws from ``ranges``, as :class:`.amortized.HeldOut`."""
+    from .amortized import held_out
+
+    family = _Family(ranges)
+    env = make_env(ENV_ID, family.env_kwargs)
+    try:
+        return [held_out(family, int(s), env) for s in seeds]
+    finally:
+        env.close()
+
+
+def nominal_design() -> np.ndarray:
+    """The base problem's best-known (physical) design: the fixed design of the baselines."""
+    from .. import problems
+
+    known = problems.get(PROBLEM).best_known
+    assert known is not None
+    return np.asarray(known.design, dtype=float)
+
+
+# --- rl-zoo3 hyperparameters ---------------------------------------------------------------------
+
+
+def zoo_hyperparameters(algorithm: str) -> dict[str, Any]:
+    """The shipped rl-zoo3 entry of ``EngineMountRandomized-v0`` for ``algorithm``, as SB3
+    arguments plus rl-zoo3's own keys (``n_envs``, ``n_timesteps``, ``normalize``); the
+    ``policy_kwargs`` string (rl-zoo3 evaluates it) is read as a literal ``dict(...)`` call."""
+    from importlib.resources import files
+
+    import yaml
+
+    text = files("mount_env.hyperparams").joinpath(f"{algorithm}.yml").read_text("utf-8")
+    entry = dict(yaml.safe_load(text)[ENV_ID])
+    if "policy_kwargs" in entry:
+        entry["policy_kwargs"] = _literal_dict_call(entry["policy_kwargs"])
+    return entry
+
+
+def _literal_dict_call(text: str) -> dict[str, Any]:
+    node = ast.parse(text, mode="eval").body
+    if not (
+        isinstance(node, ast.Call) and getattr(node.func, "id", None) == "dict" and not node.args
+    ):
+        raise ValueError(f"policy_kwargs must be a dict(key=literal, ...) call, got {text!r}")
+    return {kw.arg: ast.literal_eval(kw.value) for kw in node.keywords if kw.arg}
+
+
+# --- learning curves ------------------------------------------------------------------------------
+
+
+class _Validation:
+    """The validation engines' observations and problems: a policy's deterministic designs on
+    them, scored by their geometric-mean penalised value (the training reward's scale)."""
+
+    def __init__(self, held: Sequence[Any]) -> None:
+        self.held = list(held)
+        self.observations = np.stack([h.observation for h in self.held])
+
+    def score(self, actions: np.ndarray) -> dict[str, float]:
+        penalized, feasible = [], []
+        for h, a in zip(self.held, actions, strict=True):
+            ev = h.problem.evaluate(h.design_of(a)[None, :])
+            penalized.append(float(ev.penalized[0]))
+            feasible.append(bool(ev.feasible[0]))
+        return {
+            "geomean_penalized": float(np.exp(np.mean(np.log(penalized)))),
+            "feasible_share": float(np.mean(feasible)),
+        }
+
+
+def _sb3_predict(model: Any, observations: np.ndarray) -> np.ndarray:
+    with _quiet_torch():
+        actions, _ = model.predict(np.asarray(observations, dtype=np.float32), deterministic=True)
+    return np.asarray(actions, dtype=np.float64)
+
+
+def _policy_files(out: Path, name: str, identity: Mapping[str, Any], seed: int) -> Path:
+    return out / "policies" / f"{name}-seed{seed}-{_hash(_jsonable(identity))[:12]}"
+
+
+def train_sb3(
+    settings: RLBaselineSettings,
+    algorithm: str,
+    seed: int,
+    validation: _Validation,
+    tests: Mapping[str, Sequence[Any]],
+) -> dict[str, Any]:
+    """Train (or load) one SB3 policy with the zoo's hyperparameters; its learning curve on the
+    validation engines, its test actions and its untrained network's test actions."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from ..sb3 import make_vec_env
+
+    steps = settings.train_steps[algorithm]
+    hyper = zoo_hyperparameters(algorithm)
+    # a JSON copy: SB3 adds keys to the policy_kwargs it is given (use_sde), and the identity
+    # must stay what the files say
+    identity = _jsonable(
+        {
+            **settings.identity(),
+            "algorithm": algorithm,
+            "hyperparameters": hyper,
+            "steps": steps,
+            "reward": "log",
+            "n_validation": settings.n_validation,
+            "curve_points": settings.curve_points,
+        }
+    )
+    stem = _policy_files(settings.out, algorithm, identity, seed)
+    meta_path, zip_path = stem.with_suffix(".json"), stem.with_suffix(".zip")
+    cls = {"ppo": PPO, "sac": SAC}[algorithm]
+    if meta_path.is_file() and zip_path.is_file():
+        meta = json.loads(meta_path.read_text("utf-8"))
+        if meta.get("identity") == _jsonable(identity):
+            with _quiet_torch():
+                model = cls.load(zip_path, device="cpu")
+            return {**meta, "actions": _test_actions(lambda o: _sb3_predict(model, o), tests)}
+    rest = json.loads(json.dumps(hyper))
+    n_envs = int(rest.pop("n_envs"))
+    rest.pop("n_timesteps", None)
+    rest.pop("env_kwargs", None)
+    rest.pop("vec_env_wrapper", None)  # make_vec_env below is that batched adapter already
+    normalize = rest.pop("normalize", None)
+    policy = rest.pop("policy")
+    if algorithm == "sac":
+        rest["buffer_size"] = min(int(rest.get("buffer_size", steps)), steps)
+        rest["learning_starts"] = min(int(rest.get("learning_starts", 100)), steps)
+    every = max(1, steps // settings.curve_points)
+    curve: list[dict[str, float]] = []
+
+    class Curve(BaseCallback):
+        def __init__(self, start: float) -> None:
+            super().__init__()
+            self.start, self.next = start, every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.next += every
+                point = validation.score(_sb3_predict(self.model, validation.observations))
+                curve.append(
+                    {
+                        "evaluations": int(self.num_timesteps),
+                        "wall_time_s": time.perf_counter() - self.start,
+                        **point,
+                    }
+                )
+            return True
+
+    _say(settings, f"train {algorithm} seed {seed}: {steps} steps …")
+    with _quiet_torch():
+        venv = make_vec_env(
+            ENV_ID, n_envs, seed=seed, problem=PROBLEM, ranges=TRAIN_RANGES, reward="log"
+        )
+        if normalize:
+            venv = VecNormalize(venv, **dict(normalize))
+        model = cls(policy, venv, seed=int(seed), device="cpu", verbose=0, **rest)
+    untrained = _test_actions(lambda o: _sb3_predict(model, o), tests)
+    start = validation.score(_sb3_predict(model, validation.observations))
+    curve.append({"evaluations": 0, "wall_time_s": 0.0, **start})
+    wall, cpu = time.perf_counter(), time.process_time()
+    with _quiet_torch():
+        model.learn(total_timesteps=steps, callback=Curve(wall))
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    venv.close()
+    meta = {
+        "identity": _jsonable(identity),
+        "evaluations": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "cpu_time_s": cpu,
+        "curve": curve,
+        "untrained_actions": untrained,
+    }
+    zip_path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(zip_path) as tmp, _quiet_torch():
+        model.save(tmp, exclude=["env"])
+    atomic_write_text(meta_path, json.dumps(meta) + "\n")
+    return {**meta, "actions": _test_actions(lambda o: _sb3_predict(model, o), tests)}
+
+
+def _test_actions(
+    predict: Callable[[np.ndarray], np.ndarray], tests: Mapping[str, Sequence[Any]]
+) -> dict[str, list[list[float]]]:
+    return {
+        split: np.asarray(predict(np.stack([h.observation for h in held])), dtype=float).tolist()
+        for split, held in tests.items()
+    }
+
+
+def train_physics(
+    settings: RLBaselineSettings,
+    seed: int,
+    validation: _Validation,
+    tests: Mapping[str, Sequence[Any]],
+) -> dict[str, Any]:
+    """Train (or load) the physics-gradient network (:mod:`.physics_policy`) at
+    ``settings.physics_evaluations`` simulator calls; the same outputs as :func:`train_sb3`."""
+    from . import physics_policy
+
+    identity = {
+        **settings.identity(),
+        "algorithm": "physics",
+        "evaluations": settings.physics_evaluations,
+        "defaults": physics_policy.DEFAULTS,
+        "n_validation": settings.n_validation,
+        "curve_points": settings.curve_points,
+    }
+    stem = _policy_files(settings.out, "physics", identity, seed)
+    meta_path = stem.with_suffix(".json")
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text("utf-8"))
+        if meta.get("identity") == _jsonable(identity):
+            trained = physics_policy.load(stem)
+            return {**meta, "actions": _test_actions(trained.predict, tests)}
+    _say(settings, f"train physics seed {seed}: {settings.physics_evaluations} evaluations …")
+    curve: list[dict[str, float]] = []
+    untrained: dict[str, Any] = {}
+    every = max(1, settings.physics_evaluations // settings.curve_points)
+
+    def checkpoint(evaluations: int, wall_s: float, predict: Callable) -> None:
+        if evaluations == 0:
+            untrained.update(_test_actions(predict, tests))
+        if evaluations == 0 or evaluations >= (len(curve)) * every:
+            point = validation.score(predict(validation.observations))
+            curve.append({"evaluations": int(evaluations), "wall_time_s": wall_s, **point})
+
+    trained = physics_policy.train_physics_policy(
+        {"problem": PROBLEM, "ranges": TRAIN_RANGES},
+        evaluations=settings.physics_evaluations,
+        seed=seed,
+        callback=checkpoint,
+    )
+    physics_policy.save(trained, stem)
+    meta = {
+        "identity": _jsonable(identity),
+        "evaluations": int(trained.evaluations),
+        "wall_time_s": float(trained.wall_time_s),
+        "cpu_time_s": float(trained.cpu_time_s),
+        "curve": curve,
+        "untrained_actions": untrained,
+    }
+    atomic_write_text(meta_path, json.dumps(meta) + "\n")
+    return {**meta, "actions": _test_actions(trained.predict, tests)}
+
+
+# --- references ----------------------------------------------------------------------------------
+
+
+def _record_key(fields: Mapping[str, Any]) -> str:
+    return _hash(_jsonable(fields))
+
+
+def _check_record(record: Mapping[str, Any]) -> None:
+    """The schema of a stored reference run or polish (ValueError with the reason): a line that
+    fails it is set aside by the store and its work redone."""
+    kind = record.get("kind")
+    if kind not in ("run", "polish"):
+        raise ValueError(f"kind must be 'run' or 'polish', got {kind!r}")
+    if record.get("split") not in SPLITS or not _is_int(record.get("engine")):
+        raise ValueError("a record needs its split and its engine's seed")
+    if kind == "run":
+        budgets = record.get("at_budgets")
+        if (
+            not isinstance(budgets, list)
+            or not budgets
+            or not isinstance(record.get("trace"), list)
+        ):
+            raise ValueError("a run needs at_budgets and its trace")
+        if any(not isinstance(b, dict) or len(b.get("design", ())) == 0 for b in budgets):
+            raise ValueError("every at_budgets entry needs its design")
+    else:
+        if not isinstance(record.get("feasible"), bool) or not isinstance(
+            record.get("value"), int | float
+        ):
+            raise ValueError("a polish needs its value and feasibility")
+        if not isinstance(record.get("design"), list) or not record["design"]:
+            raise ValueError("a polish needs its design")
+
+
+@contextmanager
+def reference_store(out: Path) -> Iterator[RunStore]:
+    """The experiment's store ``out/runs.jsonl`` (created), locked and checked writable."""
+    if out.exists() and not out.is_dir():
+        raise StoreError(f"out {out}: is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "runs.jsonl", validate=_check_record)
+    with store.locked():
+        store.check_writable()
+        yield store
+
+
+def references(
+    settings: RLBaselineSettings, tests: Mapping[str, Sequence[Any]], store: RunStore
+) -> dict[str, Any]:
+    """Every reference run and polish of every test engine, by key: from the store if there,
+    else run and appended (a crash loses nothing finished)."""
+    from ..problems.certify import polish
+    from .amortized import run_baseline
+
+    done = store.load()
+    out: dict[str, Any] = {}
+    nominal = nominal_design()
+    held_all = [(split, h) for split, held in tests.items() for h in held]
+
+    def kept(fields: dict[str, Any], label: str, work: Callable[[], dict[str, Any]]) -> Any:
+        key = _record_key(fields)
+        if key not in done:
+            _say(settings, label)
+            done[key] = {"key": key, **fields, **work()}
+            store.append(done[key])
+        out[key] = done[key]
+        return done[key]
+
+    for n, (split, h) in enumerate(held_all, start=1):
+        where = f"[{n}/{len(held_all)}] {split} engine {h.seed}"
+        cmaes = []
+        for opt in REFERENCE_OPTIMIZERS:
+            for s in settings.reference_seeds:
+                fields = {
+                    **settings.identity(),
+                    "kind": "run",
+                    "split": split,
+                    "engine": h.seed,
+                    "optimizer": opt,
+                    "seed": s,
+                    "budget": settings.reference_budget,
+                }
+                record = kept(
+                    fields,
+                    f"{where}: {opt} seed {s}",
+                    lambda opt=opt, s=s, h=h: run_baseline(
+                        h.problem,
+                        opt,
+                        s,
+                        settings.reference_budget,
+                        [1, settings.reference_budget],
+                        {},
+                    ),
+                )
+                if opt == "cmaes":
+                    cmaes.append(record)
+        best_cmaes = min((r["at_budgets"][-1] for r in cmaes), key=rank_key)
+        starts = {"nominal": nominal, "cmaes-best": np.asarray(best_cmaes["design"])}
+        for start, design in starts.items():
+            fields = {
+                **settings.identity(),
+                "kind": "polish",
+                "split": split,
+                "engine": h.seed,
+                "start": start,
+                "start_design": np.asarray(design).tolist(),
+                "rounds": settings.polish_rounds,
+            }
+
+            def polished(design: np.ndarray = design, h: Any = h) -> dict[str, Any]:
+                t = time.perf_counter()
+                x0 = h.problem.space.to_normalized(np.asarray(design)[None, :])[0]
+                p = polish(h.problem, x0, rounds=settings.polish_rounds)
+                return {
+                    "design": list(p.design),
+                    "value": p.value,
+                    "feasible": p.feasible,
+                    "message": p.message,
+                    "wall_time_s": time.perf_counter() - t,
+                }
+
+            record = kept(fields, f"{where}: polish from {start}", polished)
+            _say(
+                settings,
+                f"{where}: polish from {start} -> {record['value']:.4g} "
+                f"({'feasible' if record['feasible'] else 'infeasible'})",
+            )
+    return out
+
+
+# --- statistics ----------------------------------------------------------------------------------
+
+
+def iqm_interval(
+    scores: np.ndarray, *, seed: int = 0, reps: int = 2000, confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """IQM of scores (runs, tasks) with its stratified percentile bootstrap interval: each task's
+    runs resampled with replacement on their own (SciPy's ``bootstrap`` with one sample per
+    task), the IQM (rliable's ``aggregate_iqm``, the 25 % trimmed mean) of the pooled resample.
+    One run per task gives no interval: (iqm, iqm, iqm)."""
+    from rliable import metrics
+    from scipy.stats import bootstrap
+
+    scores = np.asarray(scores, dtype=float)
+    if scores.ndim != 2 or scores.size == 0 or not np.isfinite(scores).all():
+        raise ValueError(f"scores must be a finite (runs, tasks) array, got shape {scores.shape}")
+    point = float(metrics.aggregate_iqm(scores))
+    if scores.shape[0] < 2:
+        return point, point, point
+
+    def statistic(*columns: np.ndarray, axis: int = -1) -> np.ndarray:
+        pooled = np.concatenate(columns, axis=axis)
+        return np.apply_along_axis(metrics.aggregate_iqm, axis, pooled)
+
+    result = bootstrap(
+        tuple(scores.T),
+        statistic,
+        n_resamples=reps,
+        confidence_level=confidence,
+        method="percentile",
+        paired=False,
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    )
+    low, high = result.confidence_interval
+    return point, float(low), float(high)
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The share of (run, task) scores above each threshold τ (rliable's score distribution)."""
+    scores = np.asarray(scores, dtype=float).reshape(-1)
+    return np.array([(scores > t).mean() for t in np.asarray(taus, dtype=float)])
+
+
+def break_even_evaluations(value: float, traces: Sequence[Sequence[Sequence[float]]]) -> float:
+    """The median over CMA-ES runs of the first evaluation count at which the run's best
+    feasible value so far is ≤ ``value`` (exact: the traces hold every improvement); ∞ for a
+    run that never gets there, so a median of ∞ means "more than the runs' budget"."""
+    firsts = []
+    for trace in traces:
+        first = next((int(e) for e, best in trace if best <= value), None)
+        firsts.append(math.inf if first is None else float(first))
+    return _lower_median(firsts)
+
+
+def _lower_median(values: Sequence[float]) -> float:
+    """The lower middle value (an element, so ∞ stays ∞ and no two are averaged)."""
+    ordered = sorted(values)
+    return float(ordered[(len(ordered) - 1) // 2])
+
+
+# --- analysis -----------------------------------------------------------------------------------
+
+
+def _entry(h: Any, action: Sequence[float] | None = None, design: Any = None) -> dict[str, Any]:
+    design = h.design_of(np.asarray(action)) if design is None else np.asarray(design)
+    return evaluate_design(h.problem, design)
+
+
+def analyse(
+    settings: RLBaselineSettings,
+    tests: Mapping[str, Sequence[Any]],
+    refs: Mapping[str, Any],
+    policies: Mapping[str, Mapping[int, Mapping[str, Any]]],
+) -> dict[str, Any]:
+    """Every row's per-(run, engine) entries, the references, the scores and the statistics."""
+    nominal = nominal_design()
+    results: dict[str, Any] = {"settings": settings.to_dict(), "splits": {}}
+    for split, held in tests.items():
+        rows: dict[str, list[list[dict[str, Any]]]] = {}
+        rows["centre"] = [[_entry(h, action=np.zeros(h.problem.dim)) for h in held]]
+        rows["nominal design"] = [[_entry(h, design=nominal) for h in held]]
+        by_engine: dict[tuple[int, str], list[Mapping[str, Any]]] = {}
+        polished: dict[int, list[Mapping[str, Any]]] = {}
+        for r in refs.values():
+            if r["split"] != split:
+                continue
+            if r["kind"] == "run":
+                by_engine.setdefault((r["engine"], r["optimizer"]), []).append(r)
+            else:
+                polished.setdefault(r["engine"], []).append(r)
+        for opt in REFERENCE_OPTIMIZERS:
+            for index, label in ((0, f"{opt} @1"), (-1, f"{opt} @{settings.reference_budget}")):
+                runs = []
+                for s in settings.reference_seeds:
+                    row = []
+                    for h in held:
+                        rec = next(r for r in by_engine[(h.seed, opt)] if r["seed"] == s)
+                        cell = rec["at_budgets"][index]
+                        row.append({k: cell[k] for k in ("feasible", "value", "penalized")})
+                        row[-1]["design"] = cell["design"]
+                    runs.append(row)
+                if opt == "random" or index == -1:
+                    rows[label] = runs
+        for name, per_seed in policies.items():
+            seeds = sorted(per_seed)
+            rows[f"{name} untrained"] = [
+                [
+                    _entry(h, action=a)
+                    for h, a in zip(held, per_seed[s]["untrained_actions"][split], strict=True)
+                ]
+                for s in seeds
+            ]
+            rows[name] = [
+                [
+                    _entry(h, action=a)
+                    for h, a in zip(held, per_seed[s]["actions"][split], strict=True)
+                ]
+                for s in seeds
+            ]
+        # the reference: the best feasible value any row or polish found on the engine
+        reference, source = [], []
+        for j, h in enumerate(held):
+            cands = [(run[j], label) for label, runs in rows.items() for run in runs]
+            cands += [
+                (
+                    {"feasible": p["feasible"], "value": p["value"], "penalized": p["value"]},
+                    f"polish of {p['start']}",
+                )
+                for p in polished.get(h.seed, [])
+            ]
+            feasible = [(c["value"], label) for c, label in cands if c["feasible"]]
+            if not feasible:
+                raise ValueError(f"no feasible design on {split} engine {h.seed}")
+            value, label = min(feasible)
+            reference.append(value)
+            source.append(label)
+        traces = [[r["trace"] for r in by_engine[(h.seed, "cmaes")]] for h in held]
+        table = {}
+        for label, runs in rows.items():
+            scores = np.array(
+                [[reference[j] / c["penalized"] for j, c in enumerate(run)] for run in runs]
+            )
+            gaps = np.array(
+                [
+                    [
+                        c["value"] / reference[j] - 1.0 if c["feasible"] else math.inf
+                        for j, c in enumerate(run)
+                    ]
+                    for run in runs
+                ]
+            )
+            feasible = np.array([[c["feasible"] for c in run] for run in runs])
+            iqm, low, high = iqm_interval(scores)
+            stats: dict[str, Any] = {
+                "runs": len(runs),
+                "iqm": iqm,
+                "ci": [low, high],
+                "median_gap": float(np.median(gaps)),
+                "feasible_share": float(feasible.mean()),
+                "scores": scores.tolist(),
+                "entries": runs,
+            }
+            if label in policies:
+                per_run = []
+                for i, run in enumerate(runs):
+                    evens = [
+                        break_even_evaluations(c["value"], traces[j]) if c["feasible"] else math.nan
+                        for j, c in enumerate(run)
+                    ]
+                    all_feasible = bool(feasible[i].all())
+                    median = _lower_median(evens) if all_feasible else math.nan
+                    per_run.append(
+                        {"break_even": evens, "median": median, "all_feasible": all_feasible}
+                    )
+                stats["break_even"] = per_run
+            table[label] = stats
+        results["splits"][split] = {
+            "engines": [h.seed for h in held],
+            "reference": reference,
+            "reference_source": source,
+            "rows": table,
+        }
+    results["policies"] = {
+        name: {
+            str(s): {k: v for k, v in meta.items() if k not in ("actions", "untrained_actions")}
+            for s, meta in per_seed.items()
+        }
+        for name, per_seed in policies.items()
+    }
+    return results
+
+
+# --- report -----------------------------------------------------------------------------------
+
+
+BASELINE_ROWS = ("centre", "nominal design", "random @1")
+
+
+def _pct(x: float) -> str:
+    if math.isinf(x):
+        return "∞"
+    return f"{100 * x:.1f} %"
+
+
+def _evals(x: float, budget: int) -> str:
+    if math.isnan(x):
+        return "—"
+    return f"> {budget}" if math.isinf(x) else f"{x:.0f}"
+
+
+def _amortisation(train: int, even: float, budget: int) -> str:
+    """Training evaluations / (break-even − 1) engines: a bound when break-even is one."""
+    if math.isnan(even):
+        return "no claim (infeasible designs)"
+    if math.isinf(even):
+        return f"< {train / (budget - 1):.1f} engines"
+    if even <= 1:
+        return "never (CMA-ES matches it at once)"
+    return f"{train / (even - 1):.1f} engines"
+
+
+def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> str:
+    budget = settings.reference_budget
+    lines = [
+        "# RL against its baselines on engines whose optimum moves",
+        "",
+        f"- family: `{PROBLEM}` on `{ENV_ID}`; training and `id` ranges "
+        + _ranges_text(TRAIN_RANGES)
+        + "; `ood` ranges "
+        + _ranges_text(OOD_RANGES),
+        f"- test engines: {settings.n_test} per split (`id`: reset seeds {SPLITS['id'][1]}…, "
+        f"`ood`: {SPLITS['ood'][1]}…); validation engines {settings.n_validation} (seeds "
+        f"{VALIDATION_SEED_BASE}…); training seeds {list(settings.train_seeds)}",
+        "- reference per engine: the best feasible value of CMA-ES "
+        f"({len(settings.reference_seeds)} seeds × {budget} evaluations), the exact-gradient "
+        "polish of the best CMA-ES end and of the nominal design, and every design of this table",
+        "- score q = reference / penalised value (1 = the reference); IQM over runs × engines, "
+        "[95 % stratified bootstrap interval]; gap = value / reference − 1 (∞ if infeasible)",
+        "- PPO and SAC: the shipped rl-zoo3 hyperparameters "
+        f'(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}), `reward="log"`; '
+        f"physics: a network trained through the physics gradient, {settings.physics_evaluations} "
+        "simulator calls (SAC's)",
+        "",
+    ]
+    for split, data in results["splits"].items():
+        rows = data["rows"]
+        fixed = rows["nominal design"]["median_gap"]
+        lines += [
+            f"## Split `{split}`",
+            "",
+            f"**Fixed-design gap** (the nominal design's median gap to the references): "
+            f"{_pct(fixed)}.",
+            "",
+        ]
+        table = []
+        for label, s in rows.items():
+            ci = "" if s["runs"] < 2 else f" [{s['ci'][0]:.3f}, {s['ci'][1]:.3f}]"
+            row = [
+                label,
+                str(s["runs"]),
+                f"{s['iqm']:.3f}{ci}",
+                _pct(s["median_gap"]),
+                f"{100 * s['feasible_share']:.0f} %",
+            ]
+            if "break_even" in s:
+                medians = [r["median"] for r in s["break_even"]]
+                shown = sorted(medians, key=lambda x: (math.isnan(x), x))
+                even = _lower_median(medians) if not any(map(math.isnan, medians)) else math.nan
+                name = label
+                train = results["policies"][name]
+                evaluations = int(np.median([m["evaluations"] for m in train.values()]))
+                row += [
+                    ", ".join(_evals(x, budget) for x in shown),
+                    _amortisation(evaluations, even, budget),
+                ]
+            else:
+                row += ["", ""]
+            table.append(row)
+        lines.append(
+            simple_markdown_table(
+                [
+                    "design",
+                    "runs",
+                    "IQM of q [95 % CI]",
+                    "median gap",
+                    "feasible",
+                    "break-even per run",
+                    "amortises after",
+                ],
+                table,
+            ).rstrip("\n")
+        )
+        best = max(
+            BASELINE_ROWS + tuple(f"{p} untrained" for p in results["policies"]),
+            key=lambda k: rows[k]["iqm"] if k in rows else -1,
+        )
+        lines += ["", f"Best one-evaluation baseline: **{best}** (IQM {rows[best]['iqm']:.3f})."]
+        for name in results["policies"]:
+            s = rows[name]
+            low, high = s["ci"]
+            b = rows[best]
+            verdict = (
+                "beats it (interval above)"
+                if low > b["ci"][1]
+                else "is beaten by it (interval below)"
+                if high < b["ci"][0]
+                else "is not distinguishable from it (intervals overlap)"
+            )
+            lines.append(f"- {name}: IQM {s['iqm']:.3f} [{low:.3f}, {high:.3f}] {verdict}.")
+        lines.append("")
+    lines += ["## Training cost", ""]
+    cost = []
+    for name, per_seed in results["policies"].items():
+        walls = [m["wall_time_s"] for m in per_seed.values()]
+        cpus = [m["cpu_time_s"] for m in per_seed.values()]
+        evals = [m["evaluations"] for m in per_seed.values()]
+        cost.append(
+            [
+                name,
+                str(len(walls)),
+                f"{int(np.median(evals))}",
+                f"{np.median(walls):.0f} s",
+                f"{np.median(cpus):.0f} s",
+            ]
+        )
+    lines.append(
+        simple_markdown_table(
+            ["policy", "seeds", "simulator calls", "wall time (median)", "CPU time (median)"], cost
+        ).rstrip("\n")
+    )
+    lines += [
+        "",
+        "![learning curves](learning_curves.png)",
+        "",
+        "![performance profiles](profiles.png)",
+        "",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _ranges_text(r: EngineRanges) -> str:
+    return ", ".join(
+        f"{n} {lo:g}–{hi:g}"
+        for n in EngineRanges.names()
+        for lo, hi in [getattr(r, n)]
+        if lo != hi or n == "speed"
+    )
+
+
+def _figures(n: int) -> tuple[Any, list[Any]]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(5.5 * n, 4.2), dpi=110, layout="constrained")
+    FigureCanvasAgg(figure)
+    return figure, [figure.add_subplot(1, n, i + 1) for i in range(n)]
+
+
+def plot(settings: RLBaselineSettings, results: Mapping[str, Any]) -> None:
+    """learning_curves.png (validation geometric-mean penalised value against simulator calls and
+    wall time, median and min–max band over seeds) and profiles.png (performance profiles)."""
+    fig, axes = _figures(2)
+    for name, per_seed in results["policies"].items():
+        curves = [m["curve"] for m in per_seed.values()]
+        n = min(len(c) for c in curves)
+        for ax, key in zip(axes, ("evaluations", "wall_time_s"), strict=True):
+            x = np.median([[p[key] for p in c[:n]] for c in curves], axis=0)
+            y = np.array([[p["geomean_penalized"] for p in c[:n]] for c in curves])
+            (line,) = ax.plot(x, np.median(y, axis=0), label=name)
+            ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2, color=line.get_color())
+    for ax, label in zip(axes, ("simulator calls", "wall time (s)"), strict=True):
+        ax.set_xlabel(label)
+        ax.set_yscale("log")
+        ax.set_ylabel("validation geometric-mean penalised value")
+        ax.legend()
+    save_figure(fig, settings.out / "learning_curves.png")
+    taus = np.linspace(0.0, 1.05, 106)
+    fig, axes = _figures(len(results["splits"]))
+    for ax, (split, data) in zip(axes, results["splits"].items(), strict=True):
+        for label, s in data["rows"].items():
+            if label.endswith(f"@{settings.reference_budget}"):
+                continue
+            ax.plot(taus, performance_profile(np.array(s["scores"]), taus), label=label)
+        ax.set_title(f"split {split}")
+        ax.set_xlabel("score τ (reference / penalised value)")
+        ax.set_ylabel("share of runs × engines with q > τ")
+    axes[-1].legend(fontsize=7)
+    save_figure(fig, settings.out / "profiles.png")
+
+
+# --- the experiment ------------------------------------------------------------------------------
+
+
+def run(settings: RLBaselineSettings) -> dict[str, Any]:
+    """Train (or load) every policy, run (or read) the references, analyse and report."""
+    with reference_store(settings.out) as store:
+        tests = {
+            split: engines(ranges, [base + i for i in range(settings.n_test)])
+            for split, (ranges, base) in SPLITS.items()
+        }
+        validation = _Validation(
+            engines(TRAIN_RANGES, [VALIDATION_SEED_BASE + i for i in range(settings.n_validation)])
+        )
+        refs = references(settings, tests, store)
+        policies: dict[str, dict[int, Mapping[str, Any]]] = {}
+        for algorithm in settings.algorithms:
+            policies[algorithm] = {
+                s: train_sb3(settings, algorithm, s, validation, tests)
+                for s in settings.train_seeds
+            }
+        if settings.physics_evaluations:
+            policies["physics"] = {
+                s: train_physics(settings, s, validation, tests) for s in settings.train_seeds
+            }
+        results = analyse(settings, tests, refs, policies)
+        results["table"] = write_report(settings, results)
+        plot(settings, results)
+        write_results(settings.out, results["table"], results)
+    return results
+
+
+def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
+    """The settings of ``experiments/rl_baselines.py`` (ValueError naming the flag)."""
+    default = RLBaselineSettings()
+    parser = argparse.ArgumentParser(
+        prog="experiments/rl_baselines.py",
+        formatter_class=HelpFormatter,
+        description="Train PPO, SAC and a physics-gradient network over a wide i4-car family "
+        "and state them against the centre, the nominal design, random search and the untrained "
+        "policy, on in- and out-of-distribution test engines.",
+    )
+    parser.add_argument("--algorithms", default=",".join(default.algorithms), help="ppo, sac")
+    parser.add_argument(
+        "--train-steps",
+        default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
+        help="environment steps per algorithm, e.g. ppo=100000,sac=30000",
+    )
+    parser.add_argument(
+        "--physics-evaluations",
+        type=int,
+        default=default.physics_evaluations,
+        help="simulator calls of the physics-gradient network (0: none)",
+    )
+    parser.add_argument("--train-seeds", default=",".join(map(str, default.train_seeds)))
+    parser.add_argument("--n-test", type=int, default=default.n_test, help="engines per test split")
+    parser.add_argument("--n-validation", type=int, default=default.n_validation)
+    parser.add_argument("--curve-points", type=int, default=default.curve_points)
+    parser.add_argument("--reference-budget", type=int, default=default.reference_budget)
+    parser.add_argument("--reference-seeds", default=",".join(map(str, default.reference_seeds)))
+    parser.add_argument("--polish-rounds", type=int, default=default.polish_rounds)
+    parser.add_argument("--out", default=None, help=f"output folder (default {default.out})")
+    add_update_flag(parser)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+
+    def ints(text: str, flag: str) -> tuple[int, ...]:
+        try:
+            return tuple(int(t) for t in text.split(",") if t.strip())
+        except ValueError:
+            raise ValueError(f"{flag} must be comma-separated integers, got {text!r}") from None
+
+    steps: dict[str, int] = {}
+    for part in (p for p in args.train_steps.split(",") if p.strip()):
+        name, _, value = part.partition("=")
+        try:
+            steps[name.strip()] = int(value)
+        except ValueError:
+            raise ValueError(f"--train-steps entries must be name=integer, got {part!r}") from None
+    out = resolve_out(args.out, default.out, args.update)
+    return RLBaselineSettings(
+        algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
+        train_steps=steps,
+        physics_evaluations=args.physics_evaluations,
+        train_seeds=ints(args.train_seeds, "--train-seeds"),
+        n_test=args.n_test,
+        n_validation=args.n_validation,
+        curve_points=args.curve_points,
+        reference_budget=args.reference_budget,
+        reference_seeds=ints(args.reference_seeds, "--reference-seeds"),
+        polish_rounds=args.polish_rounds,
+        out=out,
+        progress=not args.no_progress,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    return script_main(
+        parse_args, run, lambda r: r["table"], argv, script="experiments/rl_baselines.py"
+    )

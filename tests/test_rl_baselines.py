@@ -1,0 +1,180 @@
+"""The RL baseline table (issue 21): its statistics against independent computations, its splits,
+its reading of the shipped rl-zoo3 files, and a tiny end-to-end run that resumes from its store."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.stats import trim_mean
+
+from mount_env.benchmark import rl_baselines as rb
+from mount_env.benchmark.jobs import compress_trace, expand_trace
+from mount_env.envs import EngineRanges
+
+scores_2d = st.integers(2, 6).flatmap(
+    lambda runs: st.integers(1, 5).flatmap(
+        lambda tasks: st.lists(
+            st.floats(0.0, 2.0, allow_nan=False), min_size=runs * tasks, max_size=runs * tasks
+        ).map(lambda v: np.array(v).reshape(runs, tasks))
+    )
+)
+
+
+@settings(max_examples=30, deadline=None)
+@given(scores_2d)
+def test_the_iqm_is_the_quarter_trimmed_mean_and_lies_in_its_interval(scores):
+    iqm, low, high = rb.iqm_interval(scores, reps=200)
+    assert iqm == pytest.approx(trim_mean(scores.reshape(-1), 0.25), rel=1e-12, abs=1e-12)
+    assert low <= iqm + 1e-12 and iqm - 1e-12 <= high
+
+
+def test_the_bootstrap_resamples_runs_within_each_engine_only():
+    # every engine's runs agree: resampling within an engine changes nothing, so a stratified
+    # bootstrap has no spread, while a pooled one (runs of all engines mixed) would
+    scores = np.tile(np.array([[0.1, 0.4, 0.5, 0.9]]), (5, 1))
+    iqm, low, high = rb.iqm_interval(scores, reps=500)
+    assert low == pytest.approx(iqm) and high == pytest.approx(iqm)
+    pooled = np.random.default_rng(0).choice(scores.reshape(-1), (500, scores.size))
+    assert np.ptp([trim_mean(row, 0.25) for row in pooled]) > 0.05
+    # and runs that disagree give an interval of positive width
+    noisy = scores + np.random.default_rng(1).normal(0.0, 0.1, scores.shape)
+    _, low, high = rb.iqm_interval(noisy, reps=500)
+    assert high - low > 0.01
+
+
+def test_one_run_per_engine_gives_no_interval_and_bad_scores_are_refused():
+    one = np.array([[0.2, 0.3, 0.9, 0.4]])
+    assert rb.iqm_interval(one) == pytest.approx((0.35, 0.35, 0.35))
+    for bad in (np.array([1.0, 2.0]), np.array([[np.inf, 1.0]]), np.empty((0, 3))):
+        with pytest.raises(ValueError, match="scores"):
+            rb.iqm_interval(bad)
+
+
+def test_the_performance_profile_is_the_share_above_each_threshold():
+    scores = np.array([[0.2, 0.5], [0.5, 1.0]])
+    taus = np.array([0.0, 0.2, 0.5, 0.99, 1.0])
+    assert rb.performance_profile(scores, taus).tolist() == [1.0, 0.75, 0.25, 0.25, 0.0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.lists(st.floats(1.0, 100.0), min_size=1, max_size=30), min_size=1, max_size=5),
+    st.floats(1.0, 100.0),
+)
+def test_break_even_is_the_first_count_a_run_gets_there_median_over_runs(runs, value):
+    traces = [compress_trace(np.minimum.accumulate(np.array(r))) for r in runs]
+    brute = []
+    for r, trace in zip(runs, traces, strict=True):
+        best = expand_trace(trace, len(r))
+        hits = np.flatnonzero(best <= value)
+        brute.append(float(hits[0] + 1) if hits.size else math.inf)
+    expected = sorted(brute)[(len(brute) - 1) // 2]
+    assert rb.break_even_evaluations(value, traces) == expected
+
+
+def test_a_break_even_past_the_budget_is_printed_as_a_bound_and_infeasible_gets_no_claim():
+    assert rb._evals(math.inf, 3000) == "> 3000"
+    assert rb._amortisation(30_000, math.inf, 3000).startswith("< ")
+    assert rb._amortisation(30_000, math.nan, 3000).startswith("no claim")
+    assert rb._amortisation(30_000, 1001.0, 3000) == "30.0 engines"
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_the_zoo_hyperparameters_are_the_shipped_files(algorithm):
+    path = Path(rb.__file__).parents[1] / "hyperparams" / f"{algorithm}.yml"
+    entry = yaml.safe_load(path.read_text())[rb.ENV_ID]
+    read = rb.zoo_hyperparameters(algorithm)
+    # rl-zoo3 evaluates the policy_kwargs string; the literal reader must give the same dict
+    assert read["policy_kwargs"] == eval(entry.pop("policy_kwargs"), {"dict": dict})
+    assert {k: v for k, v in read.items() if k != "policy_kwargs"} == entry
+
+
+@pytest.mark.parametrize("text", ["__import__('os')", "dict(a=open('x'))", "[1, 2]", "dict(1)"])
+def test_policy_kwargs_that_are_not_a_literal_dict_call_are_refused(text):
+    with pytest.raises(ValueError):
+        rb._literal_dict_call(text)
+
+
+def test_the_ood_ranges_lie_outside_the_training_ranges_and_the_seeds_are_disjoint():
+    for name in EngineRanges.names():
+        low, high = getattr(rb.TRAIN_RANGES, name)
+        o_low, o_high = getattr(rb.OOD_RANGES, name)
+        if low != high:  # every factor that varies in training is out of range in ood
+            assert o_low >= high or o_high <= low, name
+    bases = sorted([rb.VALIDATION_SEED_BASE, *(base for _, base in rb.SPLITS.values())])
+    assert all(b - a >= 1_000_000 for a, b in itertools.pairwise(bases))
+    assert rb.VALIDATION_SEED_BASE >= 1_000_000  # above every training seed
+    held = rb.engines(rb.OOD_RANGES, [rb.SPLITS["ood"][1]])
+    problem = held[0].problem
+    base = rb.nominal_design()  # the drawn engine is the i4-car with its factors in OOD ranges
+    speeds = [s.speed_rad_s for s in problem.scenarios]
+    from mount_env import problems
+
+    nominal_speeds = [s.speed_rad_s for s in problems.get("i4-car").scenarios]
+    ratio = {round(a / b, 9) for a, b in zip(speeds, nominal_speeds, strict=True)}
+    assert len(ratio) == 1 and rb.OOD_RANGES.speed[0] <= ratio.pop() <= rb.OOD_RANGES.speed[1]
+    assert base.shape == (problem.dim,)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("algorithms", ("dqn",), "algorithms"),
+        ("train_steps", {"ppo": 0, "sac": 1}, "train_steps"),
+        ("n_test", 0, "n_test"),
+        ("reference_budget", 1, "reference_budget"),
+        ("train_seeds", (0, 0), "train_seeds"),
+        ("reference_seeds", (), "reference_seeds"),
+        ("physics_evaluations", -1, "physics_evaluations"),
+    ],
+)
+def test_bad_settings_name_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        rb.RLBaselineSettings(**{field: value})
+
+
+TINY = [
+    *("--algorithms", "sac", "--train-steps", "sac=16", "--physics-evaluations", "0"),
+    *("--train-seeds", "0,1", "--n-test", "1", "--n-validation", "1", "--curve-points", "1"),
+    *("--reference-budget", "8", "--reference-seeds", "0", "--polish-rounds", "0"),
+    "--no-progress",
+]
+"""rl_baselines.py in seconds: SAC only, 16 steps, two seeds, one engine per split, 8-evaluation
+reference runs and no polish round; the same training, references, statistics and report."""
+
+
+@pytest.mark.timeout(300)
+def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, capsys):
+    out = tmp_path / "rlb"
+    assert rb.main([*TINY, "--out", str(out)]) == 0
+    report = (out / "results.md").read_text()
+    for row in ("centre", "nominal design", "random @1", "sac untrained", "| sac |", "cmaes @8"):
+        assert row in report, row
+    assert "Fixed-design gap" in report and "Best one-evaluation baseline" in report
+    assert "## Provenance" in report
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["splits"]) == {"id", "ood"}
+    for split in results["splits"].values():
+        rows = split["rows"]
+        assert rows["sac"]["runs"] == 2 and rows["centre"]["runs"] == 1
+        # the reference is the best feasible value on the engine: no row's feasible design beats it
+        for row in rows.values():
+            for run in row["entries"]:
+                for entry, ref in zip(run, split["reference"], strict=True):
+                    assert not entry["feasible"] or entry["value"] >= ref
+    # a rerun reads every run and policy instead of redoing them
+    stored = (out / "runs.jsonl").read_text()
+    policies = {p: p.stat().st_mtime_ns for p in (out / "policies").iterdir()}
+    assert rb.main([*TINY, "--out", str(out)]) == 0
+    assert (out / "runs.jsonl").read_text() == stored
+    assert {p: p.stat().st_mtime_ns for p in (out / "policies").iterdir()} == policies
+    assert json.loads((out / "results.json").read_text())["splits"] == results["splits"]
+    capsys.readouterr()
