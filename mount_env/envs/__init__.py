@@ -4,6 +4,9 @@ Importing :mod:`mount_env` registers them (once, however often it is imported or
 
 - ``mount_env/EngineMount-v0``: one design per episode, reward −D in µm;
 - ``mount_env/EngineMountRefine-v0``: bounded refinement moves over ``max_steps`` steps;
+- ``mount_env/EngineMountRefine-v1``: the same task observing the constraint slacks and the
+  fraction of steps left, its horizon registered (``max_episode_steps`` 20, see
+  :data:`MAX_EPISODE_STEPS`);
 - ``mount_env/EngineMountRandomized-v0``: one design per episode for a randomly drawn engine
   (with ``problems=``, of a member drawn from a family of problems, see :data:`FAMILIES`).
 
@@ -35,6 +38,7 @@ from .engine_mount_randomized import (
     FamilyLayout,
 )
 from .engine_mount_refine import EngineMountRefineEnv, EngineMountRefineVectorEnv
+from .engine_mount_refine_v1 import HORIZON, EngineMountRefineV1Env, EngineMountRefineV1VectorEnv
 
 __all__ = [
     "CONTEXT_FIELDS",
@@ -42,6 +46,7 @@ __all__ = [
     "DEFAULT_ENGINE_RANGES",
     "ENV_IDS",
     "FAMILIES",
+    "MAX_EPISODE_STEPS",
     "PEAK_DECADES",
     "PEAK_SCALE_UM",
     "REWARD_MODES",
@@ -50,6 +55,8 @@ __all__ = [
     "EngineMountRandomizedEnv",
     "EngineMountRandomizedVectorEnv",
     "EngineMountRefineEnv",
+    "EngineMountRefineV1Env",
+    "EngineMountRefineV1VectorEnv",
     "EngineMountRefineVectorEnv",
     "EngineMountVectorEnv",
     "EngineRanges",
@@ -69,7 +76,19 @@ _ENTRY_POINTS = {
         "EngineMountRandomizedEnv",
         "EngineMountRandomizedVectorEnv",
     ),
+    "mount_env/EngineMountRefine-v1": (
+        "engine_mount_refine_v1",
+        "EngineMountRefineV1Env",
+        "EngineMountRefineV1VectorEnv",
+    ),
 }
+
+MAX_EPISODE_STEPS: dict[str, int] = {"mount_env/EngineMountRefine-v1": HORIZON}
+"""The registered ``max_episode_steps`` (``gym.make`` wraps ``TimeLimit``); the v0 ids have none.
+EngineMount-v0 and EngineMountRandomized-v0 end after one step by themselves, and a ``TimeLimit``
+of 1 would change their steps' output (``truncated=True`` beside ``terminated=True``) and make
+``gym.make_vec`` hand their vector twins a ``max_episode_steps`` argument; EngineMountRefine-v0
+keeps its in-env truncation at ``max_steps`` unregistered, as its committed results were made."""
 
 ENV_IDS: tuple[str, ...] = tuple(_ENTRY_POINTS)
 """Every environment id this package registers."""
@@ -84,6 +103,7 @@ def register_envs() -> None:
             id=env_id,
             entry_point=f"mount_env.envs.{module}:{single}",
             vector_entry_point=f"mount_env.envs.{module}:{vector}",
+            max_episode_steps=MAX_EPISODE_STEPS.get(env_id),
         )
 
 

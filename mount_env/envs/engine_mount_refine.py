@@ -176,7 +176,7 @@ class EngineMountRefineEnv(MountEnvBase):
         self._setup(resolved, render_mode, reward_weights, reward)
         self.max_steps = int(max_steps)
         self.max_step = float(max_step)
-        self.observation_space = _observation_space(self.design_space)
+        self.observation_space = self._observation_space_of(resolved)
         self._context = engine_context(self.engine, context_reference(problem, resolved))
         self._normalized: np.ndarray | None = None
         self._steps = 0
@@ -199,7 +199,7 @@ class EngineMountRefineEnv(MountEnvBase):
         self._normalized = normalized[0]
         self._design = designs[0].copy()
         self._steps = 0
-        obs = _observations(self._context, normalized, batch["mount_peaks_um"])[0]
+        obs = self._observe(normalized, batch, np.zeros(1, dtype=np.int64))[0]
         if self.render_mode == "human":
             self.render()
         return obs, row(_without_reward(batch), 0)
@@ -213,11 +213,23 @@ class EngineMountRefineEnv(MountEnvBase):
         self._normalized = normalized[0]
         self._design = batch["design"][0].copy()
         self._steps += 1
-        obs = _observations(self._context, normalized, batch["mount_peaks_um"])[0]
+        obs = self._observe(normalized, batch, np.full(1, self._steps, dtype=np.int64))[0]
         if self.render_mode == "human":
             self.render()
         truncated = self._steps >= self.max_steps
         return obs, float(rewards[0]), False, truncated, row(batch, 0)
+
+    @staticmethod
+    def _observation_space_of(problem: Problem) -> spaces.Box:
+        """The observation space on ``problem``; overridden, with :meth:`_observe`, by v1."""
+        return _observation_space(problem.space)
+
+    def _observe(
+        self, normalized: np.ndarray, batch: dict[str, Any], steps: np.ndarray
+    ) -> np.ndarray:
+        """Observations (B, size) of designs (B, d) after ``steps`` (B,) steps of their episodes;
+        the hook through which EngineMountRefine-v1 adds its slacks and time feature."""
+        return _observations(self._context, normalized, batch["mount_peaks_um"])
 
     def _caption(self) -> str:
         return f"{super()._caption()}  step {self._steps}/{self.max_steps}"
@@ -250,7 +262,7 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
             resolved,
             render_mode,
             reward_weights,
-            _observation_space(resolved.space),
+            self._observation_space_of(resolved),
             reward,
         )
         design_space = resolved.space
@@ -272,7 +284,10 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
         self._designs[mask] = batch["design"]
         self._has_design[mask] = True
         self._steps[mask] = 0
-        self._observations[mask] = _observations(self._context, normalized, batch["mount_peaks_um"])
+        self._observations[mask] = self._observe(normalized, batch, self._steps[mask])
+
+    _observation_space_of = staticmethod(EngineMountRefineEnv._observation_space_of)
+    _observe = EngineMountRefineEnv._observe
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -311,7 +326,7 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
         )
         everything, all_rewards = self._evaluate(designs)
         batch, rewards = take(everything, slice(0, n)), all_rewards[:n]
-        observations = _observations(self._context, normalized, batch["mount_peaks_um"])
+        observations = self._observe(normalized, batch, self._steps)
         self._normalized[:] = normalized
         self._designs[:] = batch["design"]
         self._observations[:] = observations
