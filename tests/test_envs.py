@@ -32,6 +32,8 @@ from mount_env.problems import core as problem_core
 
 ONE_STEP_IDS = ("mount_env/EngineMount-v0", "mount_env/EngineMountRandomized-v0")
 REFINE = "mount_env/EngineMountRefine-v0"
+REFINE_V1 = "mount_env/EngineMountRefine-v1"
+REFINES = (REFINE, REFINE_V1)
 RANDOMIZED = "mount_env/EngineMountRandomized-v0"
 INFO_KEYS = {
     "design",
@@ -90,7 +92,8 @@ def test_every_id_is_registered_once_with_a_vector_entry_point():
     for env_id in ENV_IDS:
         spec = gym.spec(env_id)
         assert spec.vector_entry_point is not None
-        assert spec.max_episode_steps is None  # episodes end by themselves, no TimeLimit
+        # v0 episodes end by themselves (no TimeLimit); v1 registers its horizon
+        assert spec.max_episode_steps == (20 if env_id == REFINE_V1 else None)
     assert {i for i in gym.registry if i.startswith("mount_env/")} == set(ENV_IDS)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # re-registering would warn "Overriding environment"
@@ -102,6 +105,7 @@ def test_every_id_is_registered_once_with_a_vector_entry_point():
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)  # v0: v1 exists
         env = gym.make(env_id)
         check_env(env.unwrapped)
         sb3_check_env(env.unwrapped)
@@ -199,7 +203,7 @@ def test_info_flags_the_rigid_body_modes_of_the_design(env_id):
     """Coincident mounts leave three free rotations; a paper design leaves none."""
     for design, n_free in ((COINCIDENT, 3), (PAPER_DESIGNS["paper-run-2"], 0)):
         env = gym.make(env_id)
-        if env_id == REFINE:
+        if env_id in REFINES:
             _, info = env.reset(seed=0, options={"design": design})
         else:
             env.reset(seed=0)
@@ -213,7 +217,7 @@ def test_info_flags_the_rigid_body_modes_of_the_design(env_id):
 def test_vector_infos_flag_the_rigid_body_modes_of_each_design(env_id):
     envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
     designs = np.stack([COINCIDENT, PAPER_DESIGNS["paper-run-2"]])
-    if env_id == REFINE:
+    if env_id in REFINES:
         _, infos = envs.reset(seed=0, options={"design": designs})
     else:
         envs.reset(seed=0)
@@ -222,7 +226,7 @@ def test_vector_infos_flag_the_rigid_body_modes_of_each_design(env_id):
     flags = infos["rigid_body_modes"]
     assert flags.dtype == np.bool_ and flags.shape == (2, 6)
     assert flags.sum(axis=1).tolist() == [3, 0]
-    if env_id != REFINE:
+    if env_id not in REFINES:
         np.testing.assert_array_equal(flags, rigid_body_modes(infos["design"], engines))
 
 
@@ -321,15 +325,17 @@ COMMON_BAD_ARGS = [
     ({"reward_weights": {"value": float("nan")}}, "reward_weights"),
     ({"reward_weights": {}}, "reward_weights"),
 ]
+_REFINE_BAD_ARGS = [
+    ({"max_steps": 0}, "max_steps"),
+    ({"max_steps": 2.5}, "max_steps"),
+    ({"max_steps": True}, "max_steps"),
+    ({"max_step": 0.0}, "max_step"),
+    ({"max_step": float("nan")}, "max_step"),
+    ({"max_step": 2.5}, "max_step"),
+]
 SPECIFIC_BAD_ARGS = {
-    REFINE: [
-        ({"max_steps": 0}, "max_steps"),
-        ({"max_steps": 2.5}, "max_steps"),
-        ({"max_steps": True}, "max_steps"),
-        ({"max_step": 0.0}, "max_step"),
-        ({"max_step": float("nan")}, "max_step"),
-        ({"max_step": 2.5}, "max_step"),
-    ],
+    REFINE: _REFINE_BAD_ARGS,
+    REFINE_V1: _REFINE_BAD_ARGS,
     RANDOMIZED: [
         ({"ranges": "wide"}, "ranges"),
         ({"ranges": EngineRanges(mount_stiffness=(0.1, 1.0))}, "ranges reach"),
@@ -523,7 +529,7 @@ def _vector_rollout(envs: gym.vector.VectorEnv, seed: int, steps: int) -> list[A
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_vector_entry_point_equals_sync_vector_env(env_id):
-    kwargs = {"max_steps": 3} if env_id == REFINE else {}
+    kwargs = {"max_steps": 3} if env_id in REFINES else {}
     vector = _vector_rollout(_make_vec(env_id, 5, "vector_entry_point", **kwargs), 3, 9)
     sync = _vector_rollout(_make_vec(env_id, 5, "sync", **kwargs), 3, 9)
     assert_same(vector, sync)
@@ -550,7 +556,7 @@ def _unbatch(infos: dict[str, Any], i: int) -> dict[str, Any]:
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_vector_entry_point_equals_n_single_environments(env_id):
     n, seed, steps = 4, 30, 7
-    kwargs = {"max_steps": 3} if env_id == REFINE else {}
+    kwargs = {"max_steps": 3} if env_id in REFINES else {}
     envs = _make_vec(env_id, n, "vector_entry_point", **kwargs)
     singles = [gym.make(env_id, **kwargs) for _ in range(n)]
     obs, infos = envs.reset(seed=seed)

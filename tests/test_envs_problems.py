@@ -58,6 +58,7 @@ def make_vec(env_id: str, name: str, n: int, **kwargs: Any) -> gym.vector.Vector
 def test_both_checkers_stay_silent_on_every_problem(env_id, name):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)  # v0: v1 exists
         env = make(env_id, name)
         check_env(env.unwrapped)
         sb3_check_env(env.unwrapped)
@@ -332,7 +333,7 @@ def test_a_problem_with_several_scenarios_takes_their_worst_case(env_id):
     _, reward, *_, info = env.step(actions[0])
     assert rewards[0] == reward
     scenarios = getattr(env.unwrapped, "scenarios", problem.scenarios)
-    if env_id == "mount_env/EngineMountRefine-v0":
+    if "Refine" in env_id:
         design = info["design"][None]
     else:
         design = problem.space.to_physical(actions[:1].astype(np.float64))
@@ -402,6 +403,7 @@ def test_refine_start_designs_go_through_the_shared_check(vector, make_design, n
     design = np.asarray(problems.get("paper").best_known.design)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)  # v0: v1 exists
         with pytest.raises(ValueError, match=rf'options\["design"\] must be .*{needle}'):
             env.reset(seed=0, options={"design": make_design(design)})
 

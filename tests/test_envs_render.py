@@ -49,6 +49,7 @@ def test_human_mode_is_silent_without_a_display(env_id, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)  # v0: v1 exists
         env = gym.make(env_id, render_mode="human")
         env.reset(seed=0)
         env.step(env.action_space.sample())

@@ -34,7 +34,7 @@ def custom_kwargs(env_id: str) -> dict[str, Any]:
         "design_space": SPACE,
         "reward_weights": {"value": 0.5},
     }
-    if env_id == REFINE:
+    if "Refine" in env_id:
         kwargs |= {"max_steps": 3, "max_step": 0.25}
     if env_id == RANDOMIZED:
         kwargs["ranges"] = EngineRanges(speed=(0.9, 1.3), mount_damping=(1.0, 1.0))
