@@ -24,7 +24,10 @@ from mount_env.sb3 import MountVecEnv, make_vec_env
 from optimizers.rl import OneStepEnv, objective_vec_env
 
 REFINE = "mount_env/EngineMountRefine-v0"
-KWARGS: dict[str, dict[str, Any]] = {REFINE: {"max_steps": 2}}  # episodes end within the test
+KWARGS: dict[str, dict[str, Any]] = {  # episodes end within the test
+    REFINE: {"max_steps": 2},
+    "mount_env/EngineMountRefine-v1": {"max_steps": 2},
+}
 
 
 def raw_vec_env(*args, **kwargs):

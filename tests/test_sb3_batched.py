@@ -26,6 +26,7 @@ KWARGS: dict[str, dict[str, Any]] = {
     "mount_env/EngineMount-v0": {"problem": "paper"},
     "mount_env/EngineMountRandomized-v0": {},
     "mount_env/EngineMountRefine-v0": {"max_steps": 3},
+    "mount_env/EngineMountRefine-v1": {"max_steps": 3},
 }
 
 

@@ -90,3 +90,23 @@ mount_env/EngineMountRefine-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
+
+# The same task observing its constraint slacks and the fraction of steps left (the 20-step
+# horizon is registered as max_episode_steps): the settings of EngineMountRefine-v0.
+mount_env/EngineMountRefine-v1:
+  n_envs: 16
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"

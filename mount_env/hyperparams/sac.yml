@@ -86,3 +86,23 @@ mount_env/EngineMountRefine-v0:
   tau: 0.005
   ent_coef: auto
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+# EngineMountRefine-v0 observing its constraint slacks and the fraction of steps left: the same
+# settings.
+mount_env/EngineMountRefine-v1:
+  n_envs: 4
+  n_timesteps: !!float 3e4
+  policy: MlpPolicy
+  normalize:
+    norm_obs: false
+    norm_reward: true
+  buffer_size: 30000
+  learning_starts: 1000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: -1
+  gamma: 0.99
+  learning_rate: !!float 3e-4
+  tau: 0.005
+  ent_coef: auto
+  policy_kwargs: "dict(net_arch=[64, 64])"
