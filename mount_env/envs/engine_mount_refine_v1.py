@@ -87,10 +87,10 @@ class EngineMountRefineV1Env(EngineMountRefineEnv):
     ## Description
 
     `EngineMountRefine-v0` (start from a design, improve it by bounded moves, rewarded by the new
-    design at every step) as a Markov decision process in its observation: v0's observation lacks
-    the constraints the reward penalises and the time left, so a policy could tell neither how
-    close a design is to infeasibility nor how many moves remain. v1 observes both; the dynamics,
-    rewards and infos are v0's.
+    design at every step) with an observation that is Markov: v0's observation shows the
+    constraints the reward penalises only through the design (a policy must learn g from it) and
+    omits the time left, which a finite horizon makes part of the state. v1 observes both; the
+    dynamics, rewards and infos are v0's.
 
     ## Action Space
 
