@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 torch = pytest.importorskip("torch")
 
 from mount_env.benchmark import physics_policy as pp  # noqa: E402
-from mount_env.benchmark.amortized import TEST_SEED_BASE, make_env  # noqa: E402
+from mount_env.benchmark.amortized import FAMILY_RANGES, TEST_SEED_BASE, make_env  # noqa: E402
 from mount_env.problems import Problem  # noqa: E402
 
 PAPER = {"problem": "paper"}
@@ -98,6 +98,29 @@ def test_non_finite_samples_are_skipped_and_counted(family, monkeypatch) -> None
     assert np.all(np.isfinite(grad_all))
     np.testing.assert_allclose(grad_all, grad_good, rtol=1e-12, atol=0)
     assert batch.mean_loss == pytest.approx(good.mean_loss, rel=1e-12)
+
+
+def test_a_family_member_reads_its_entries_of_the_action() -> None:
+    """In a family of layouts (the inline three ignores the four's fourth lead angle), the loss is
+    the member's value of ``design_of(action)`` and no gradient reaches the entries it ignores."""
+    settings = pp.family_settings({"problems": ["i4-car", "i3-car"], "ranges": FAMILY_RANGES})
+    env = make_env("mount_env/EngineMountRandomized-v0", settings.env_kwargs)
+    try:
+        engines = pp.draw_engines(settings, range(8), env)
+    finally:
+        env.close()
+    three = [e for e in engines if e.problem.dim < e.layout.dim]
+    assert three, "no inline three drawn"
+    engine = three[0]
+    net = _net(engine.observation.size, engine.layout.dim, (2,), seed=0)
+    batch = pp.backward_loss(net, [engine])
+    assert batch.mean_loss == pytest.approx(_loss(net, [engine]), rel=1e-12)
+    ignored = np.setdiff1d(np.arange(engine.layout.dim), engine.layout.takes[engine.member_index])
+    assert ignored.size > 0
+    last = list(net.parameters())
+    np.testing.assert_array_equal(last[-2].grad.numpy()[ignored], 0.0)  # output weights' rows
+    np.testing.assert_array_equal(last[-1].grad.numpy()[ignored], 0.0)  # and biases
+    assert np.abs(last[-1].grad.numpy()).max() > 0
 
 
 def test_a_short_run_lowers_the_loss_on_held_out_engines(family) -> None:

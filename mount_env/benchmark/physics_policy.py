@@ -115,9 +115,11 @@ def build_network(obs_dim: int, act_dim: int, hidden: Sequence[int], dtype: str)
 
 def _member_design(engine: HeldOut, action: Any) -> Any:
     """The member's normalised design of a family action (a torch row), as ``design_of`` maps it."""
+    import torch
+
     if engine.layout is None:
         return action
-    return action[engine.layout.takes[engine.member_index]]
+    return action[torch.as_tensor(np.array(engine.layout.takes[engine.member_index]))]
 
 
 @dataclass(frozen=True)
