@@ -335,11 +335,11 @@ def _paths(path_stem: str | Path) -> tuple[Path, Path]:
 
 
 def save(result: PhysicsPolicy, path_stem: str | Path) -> tuple[Path, Path]:
-    """Write ``<stem>.pt`` (the state_dict) and ``<stem>.json`` (settings, cost, loss curve and
-    the package versions); returns both paths."""
+    """Write ``<stem>.pt`` (the state_dict) and ``<stem>.json`` (settings, cost, loss curve, and
+    the package versions and platform the cost was measured on); returns both paths."""
     import torch
 
-    from .provenance import package_versions
+    from .provenance import package_versions, platform_info
 
     weights, meta = _paths(path_stem)
     weights.parent.mkdir(parents=True, exist_ok=True)
@@ -352,6 +352,7 @@ def save(result: PhysicsPolicy, path_stem: str | Path) -> tuple[Path, Path]:
         "cpu_time_s": result.cpu_time_s,
         "loss_curve": [[e, None if math.isnan(v) else v] for e, v in result.loss_curve],
         "versions": package_versions(),
+        "platform": platform_info(),
     }
     meta.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
     return weights, meta
