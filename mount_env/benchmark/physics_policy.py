@@ -17,8 +17,8 @@ undefined at a rigid-body mode or a repeated eigenvalue) are left out of that ba
 counted in :attr:`PhysicsPolicy.skipped`; their evaluations are still spent.
 
 Training engines are drawn with seeds from [0, 10 000 000), disjoint from the held-out seeds
-(≥ 10 000 000) of :mod:`.amortized`. Torch's global random state and thread count are as they
-were after training (a forked RNG, one thread for these tiny networks).
+(≥ 10 000 000) of :mod:`.amortized`. Training leaves torch's global random state and thread
+count as it found them (a forked RNG, one thread for these tiny networks).
 """
 
 from __future__ import annotations
