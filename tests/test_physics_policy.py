@@ -3,6 +3,8 @@ training lowers the loss, determinism, the evaluation count, bad arguments and s
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -170,6 +172,31 @@ def test_evaluations_are_counted_exactly(monkeypatch) -> None:
     assert result.wall_time_s > 0 and result.cpu_time_s > 0
 
 
+@given(
+    st.integers(2, 10_000),
+    st.floats(1e-6, 1.0),
+    st.floats(0.0, 1.0),
+)
+def test_cosine_lr_falls_from_lr_to_lr_final(steps: int, lr: float, fraction: float) -> None:
+    final = lr * fraction
+    rates = [pp.cosine_lr(k, steps, lr, final) for k in range(steps)]
+    assert rates[0] == pytest.approx(lr, rel=1e-12)
+    assert rates[-1] == pytest.approx(final, rel=1e-9, abs=1e-15)
+    assert all(a >= b - 1e-15 for a, b in itertools.pairwise(rates))
+    assert all(pp.cosine_lr(k, steps, lr, None) == lr for k in (0, steps - 1))
+
+
+def test_lr_final_decays_the_steps_lr_final_equal_to_lr_does_not() -> None:
+    """lr_final = lr is the constant rate, bit for bit; a lower lr_final changes the weights."""
+    common = {"evaluations": 32, "seed": 2, "batch_engines": 8, "hidden": (8,), "lr": 1e-2}
+    constant = pp.train_physics_policy(PAPER, **common)
+    same = pp.train_physics_policy(PAPER, lr_final=1e-2, **common)
+    decayed = pp.train_physics_policy(PAPER, lr_final=0.0, **common)
+    np.testing.assert_array_equal(_weights(constant.net), _weights(same.net))
+    assert not np.array_equal(_weights(constant.net), _weights(decayed.net))
+    assert decayed.settings["lr_final"] == 0.0 and constant.settings["lr_final"] is None
+
+
 @given(st.integers(max_value=0))
 def test_bad_evaluations(value: int) -> None:
     with pytest.raises(ValueError, match=rf"evaluations must be an integer >= 1, got {value}"):
@@ -185,6 +212,11 @@ def test_bad_evaluations(value: int) -> None:
         ({"lr": 0.0}, r"lr must be a finite number > 0, got 0\.0"),
         ({"lr": -1e-3}, r"lr must be a finite number > 0, got -0\.001"),
         ({"lr": float("nan")}, r"lr must be a finite number > 0, got nan"),
+        (
+            {"lr_final": 0.1},
+            r"lr_final must be None or a finite number in \[0, lr\] = \[0, 0\.003\], got 0\.1",
+        ),
+        ({"lr_final": -1e-4}, r"lr_final must be None or a finite number in \[0, lr\]"),
         ({"seed": -1}, r"seed must be an integer >= 0, got -1"),
         ({"hidden": (8, 0)}, r"hidden widths must be an integer >= 1, got 0"),
         ({"dtype": "float16"}, r"dtype must be one of float64, float32, got 'float16'"),

@@ -45,6 +45,7 @@ __all__ = [
     "PhysicsPolicy",
     "backward_loss",
     "build_network",
+    "cosine_lr",
     "draw_engines",
     "family_settings",
     "load",
@@ -180,7 +181,7 @@ class PhysicsPolicy:
     """The torch module (CPU), observation (n, obs_dim) → normalised design (n, act_dim)."""
     settings: Mapping[str, Any]
     """What it was trained on and with: the family (env_id, problems, ranges), seed,
-    batch_engines, lr, hidden, dtype, obs_dim, act_dim (JSON values)."""
+    batch_engines, lr, lr_final, hidden, dtype, obs_dim, act_dim (JSON values)."""
     evaluations: int
     """Penalised values with gradient spent (one design on one engine each)."""
     skipped: int
@@ -221,26 +222,50 @@ def _positive_int(value: Any, name: str) -> int:
     return int(value)
 
 
+def _finite_number(value: Any) -> bool:
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, int | float | np.floating)
+        and math.isfinite(value)
+    )
+
+
 def _check(
-    evaluations: Any, seed: Any, batch_engines: Any, lr: Any, hidden: Any, dtype: Any
-) -> tuple[int, int, int, float, tuple[int, ...], str]:
+    evaluations: Any,
+    seed: Any,
+    batch_engines: Any,
+    lr: Any,
+    lr_final: Any,
+    hidden: Any,
+    dtype: Any,
+) -> tuple[int, int, int, float, float | None, tuple[int, ...], str]:
     evaluations = _positive_int(evaluations, "evaluations")
     batch_engines = _positive_int(batch_engines, "batch_engines")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if (
-        isinstance(lr, bool)
-        or not isinstance(lr, int | float | np.floating)
-        or not math.isfinite(lr)
-        or lr <= 0
-    ):
+    if not _finite_number(lr) or lr <= 0:
         raise ValueError(f"lr must be a finite number > 0, got {lr!r}")
+    if lr_final is not None and (not _finite_number(lr_final) or not 0 <= lr_final <= lr):
+        raise ValueError(
+            f"lr_final must be None or a finite number in [0, lr] = [0, {lr!r}], got {lr_final!r}"
+        )
     if isinstance(hidden, str | bytes) or not isinstance(hidden, Sequence):
         raise ValueError(f"hidden must be a sequence of layer widths >= 1, got {hidden!r}")
     widths = tuple(_positive_int(h, "hidden widths") for h in hidden)
     if dtype not in _DTYPES:
         raise ValueError(f"dtype must be one of {', '.join(_DTYPES)}, got {dtype!r}")
-    return evaluations, int(seed), batch_engines, float(lr), widths, dtype
+    final = None if lr_final is None else float(lr_final)
+    return evaluations, int(seed), batch_engines, float(lr), final, widths, dtype
+
+
+def cosine_lr(step: int, steps: int, lr: float, lr_final: float | None) -> float:
+    """The learning rate of Adam step ``step`` of ``steps`` (0-based): ``lr`` throughout for
+    ``lr_final=None``, else a cosine from ``lr`` at the first step to ``lr_final`` at the last.
+    A constant rate keeps jumping between the kinks of the penalised value (the active mount
+    peak, a constraint switching on); a falling one lets the network settle."""
+    if lr_final is None or steps <= 1:
+        return lr
+    return lr_final + (lr - lr_final) * 0.5 * (1.0 + math.cos(math.pi * step / (steps - 1)))
 
 
 @contextlib.contextmanager
@@ -265,6 +290,7 @@ def train_physics_policy(
     seed: int,
     batch_engines: int = DEFAULT_BATCH_ENGINES,
     lr: float = DEFAULT_LR,
+    lr_final: float | None = None,
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     dtype: str = "float64",
 ) -> PhysicsPolicy:
@@ -272,13 +298,14 @@ def train_physics_policy(
     ``evaluations`` are spent (the last batch is cut to what is left).
 
     Each step draws ``batch_engines`` fresh engines (seeds from ``np.random.default_rng(seed)``
-    in [0, 10 000 000)), takes one Adam step on their mean log penalised value, and records it in
-    the loss curve. The same arguments give the same weights.
+    in [0, 10 000 000)), takes one Adam step on their mean log penalised value (learning rate
+    :func:`cosine_lr`), and records it in the loss curve. The same arguments give the same
+    weights.
     """
     import torch
 
-    evaluations, seed, batch_engines, lr, widths, dtype = _check(
-        evaluations, seed, batch_engines, lr, hidden, dtype
+    evaluations, seed, batch_engines, lr, lr_final, widths, dtype = _check(
+        evaluations, seed, batch_engines, lr, lr_final, hidden, dtype
     )
     settings = family_settings(env_kwargs)
     env = make_env(ENV_ID, settings.env_kwargs)
@@ -292,6 +319,7 @@ def train_physics_policy(
         with _local_torch(seed):
             net = build_network(obs_dim, act_dim, widths, dtype)
             optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+            steps = -(-evaluations // batch_engines)
             while spent < evaluations:
                 n = min(batch_engines, evaluations - spent)
                 seeds = rng.integers(0, TEST_SEED_BASE, size=n)
@@ -299,6 +327,8 @@ def train_physics_policy(
                 optimiser.zero_grad()
                 batch = backward_loss(net, engines)
                 if batch.kept:
+                    for group in optimiser.param_groups:
+                        group["lr"] = cosine_lr(len(curve), steps, lr, lr_final)
                     optimiser.step()
                 spent += n
                 skipped += batch.skipped
@@ -313,6 +343,7 @@ def train_physics_policy(
             "seed": seed,
             "batch_engines": batch_engines,
             "lr": lr,
+            "lr_final": lr_final,
             "hidden": list(widths),
             "dtype": dtype,
             "obs_dim": obs_dim,
