@@ -213,7 +213,7 @@ def test_bad_evaluations(value: int) -> None:
         ({"lr": -1e-3}, r"lr must be a finite number > 0, got -0\.001"),
         ({"lr": float("nan")}, r"lr must be a finite number > 0, got nan"),
         (
-            {"lr_final": 0.1},
+            {"lr": 3e-3, "lr_final": 0.1},
             r"lr_final must be None or a finite number in \[0, lr\] = \[0, 0\.003\], got 0\.1",
         ),
         ({"lr_final": -1e-4}, r"lr_final must be None or a finite number in \[0, lr\]"),

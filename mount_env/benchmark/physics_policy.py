@@ -54,7 +54,12 @@ __all__ = [
 ]
 
 DEFAULT_BATCH_ENGINES = 16
-DEFAULT_LR = 3e-3
+DEFAULT_LR = 1e-2
+"""Adam's rate: on i4-car with wide engine ranges (seeds 0 and 1, 20 000 evaluations, batch 16)
+1e-2 ended lowest (mean log penalised over the last 1000 evaluations 3.9 and 3.7, against 4.5
+and 4.9 for 3e-3; both rates with loss spikes on the way); 3e-2 saturated the tanh output and
+stalled at ≈ 8.4. ``lr_final`` (a cosine decay) smooths the
+curve but ties it to the budget: its midpoints are not what a shorter run would give."""
 DEFAULT_HIDDEN = (64, 64)
 _ENV_KEYS = ("problem", "problems", "ranges")
 _DTYPES = ("float64", "float32")
