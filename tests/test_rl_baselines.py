@@ -142,7 +142,7 @@ def test_bad_settings_name_the_field(field, value, match):
 
 
 TINY = [
-    *("--algorithms", "sac", "--train-steps", "sac=16", "--physics-evaluations", "0"),
+    *("--algorithms", "sac", "--train-steps", "sac=16", "--physics-evaluations", "32"),
     *("--train-seeds", "0,1", "--n-test", "1", "--n-validation", "1", "--curve-points", "1"),
     *("--reference-budget", "8", "--reference-seeds", "0", "--polish-rounds", "0"),
     "--no-progress",
@@ -156,7 +156,8 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
     out = tmp_path / "rlb"
     assert rb.main([*TINY, "--out", str(out)]) == 0
     report = (out / "results.md").read_text()
-    for row in ("centre", "nominal design", "random @1", "sac untrained", "| sac |", "cmaes @8"):
+    rows = ("centre", "nominal design", "random @1", "sac untrained", "| sac |", "cmaes @8")
+    for row in (*rows, "physics untrained", "| physics |"):
         assert row in report, row
     assert "Fixed-design gap" in report and "Best one-evaluation baseline" in report
     assert "## Provenance" in report

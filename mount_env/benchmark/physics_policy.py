@@ -27,7 +27,7 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -298,9 +298,15 @@ def train_physics_policy(
     lr_final: float | None = None,
     hidden: Sequence[int] = DEFAULT_HIDDEN,
     dtype: str = "float64",
+    callback: Callable[[int, float, Callable[[np.ndarray], np.ndarray]], None] | None = None,
 ) -> PhysicsPolicy:
     """Train the network on engines of ``EngineMountRandomized-v0(**env_kwargs)`` until exactly
     ``evaluations`` are spent (the last batch is cut to what is left).
+
+    ``callback(evaluations, wall_s, predict)``, if given, is called before the first step and
+    after every step with the evaluations spent so far, the wall time since the start and the
+    current network's deterministic ``predict`` (observations (n, obs_dim) → actions), for a
+    learning curve on engines of the caller's choice; what it evaluates is not counted.
 
     Each step draws ``batch_engines`` fresh engines (seeds from ``np.random.default_rng(seed)``
     in [0, 10 000 000)), takes one Adam step on their mean log penalised value (learning rate
@@ -325,6 +331,15 @@ def train_physics_policy(
             net = build_network(obs_dim, act_dim, widths, dtype)
             optimiser = torch.optim.Adam(net.parameters(), lr=lr)
             steps = -(-evaluations // batch_engines)
+
+            def current(obs: np.ndarray) -> np.ndarray:
+                with torch.no_grad():
+                    out = net(torch.as_tensor(np.atleast_2d(obs), dtype=net_dtype))
+                return out.numpy().astype(np.float64)
+
+            net_dtype = next(net.parameters()).dtype
+            if callback is not None:
+                callback(0, time.perf_counter() - wall, current)
             while spent < evaluations:
                 n = min(batch_engines, evaluations - spent)
                 seeds = rng.integers(0, TEST_SEED_BASE, size=n)
@@ -338,6 +353,8 @@ def train_physics_policy(
                 spent += n
                 skipped += batch.skipped
                 curve.append((spent, batch.mean_loss))
+                if callback is not None:
+                    callback(spent, time.perf_counter() - wall, current)
     finally:
         env.close()
     net.eval()

@@ -444,7 +444,11 @@ def train_physics(
         **settings.identity(),
         "algorithm": "physics",
         "evaluations": settings.physics_evaluations,
-        "defaults": physics_policy.DEFAULTS,
+        "trainer": {
+            "batch_engines": physics_policy.DEFAULT_BATCH_ENGINES,
+            "lr": physics_policy.DEFAULT_LR,
+            "hidden": list(physics_policy.DEFAULT_HIDDEN),
+        },
         "n_validation": settings.n_validation,
         "curve_points": settings.curve_points,
     }
@@ -453,7 +457,7 @@ def train_physics(
     if meta_path.is_file():
         meta = json.loads(meta_path.read_text("utf-8"))
         if meta.get("identity") == _jsonable(identity):
-            trained = physics_policy.load(stem)
+            trained = physics_policy.load(stem.with_name(stem.name + "-net"))
             return {**meta, "actions": _test_actions(trained.predict, tests)}
     _say(settings, f"train physics seed {seed}: {settings.physics_evaluations} evaluations …")
     curve: list[dict[str, float]] = []
@@ -473,7 +477,7 @@ def train_physics(
         seed=seed,
         callback=checkpoint,
     )
-    physics_policy.save(trained, stem)
+    physics_policy.save(trained, stem.with_name(stem.name + "-net"))
     meta = {
         "identity": _jsonable(identity),
         "evaluations": int(trained.evaluations),
