@@ -19,7 +19,15 @@ from pathlib import Path
 
 import pytest
 
-from mount_env.benchmark import amortized, best_known, comparison, outputs, paper, refinement
+from mount_env.benchmark import (
+    amortized,
+    best_known,
+    comparison,
+    outputs,
+    paper,
+    refinement,
+    rl_baselines,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 GIT = shutil.which("git")
@@ -89,6 +97,7 @@ def test_every_default_output_is_under_the_git_ignored_out_folder():
         paper.DEFAULT_OUT,
         amortized.DEFAULT_OUT,
         refinement.DEFAULT_OUT,
+        rl_baselines.DEFAULT_OUT,
         best_known.SCRATCH_OUT,
         _script("calibrate_problems").DEFAULT_OUT,
         _script("plot_engines").DEFAULT_OUT,
@@ -104,6 +113,7 @@ SCRIPT_CASES = [
     (paper.main, ["--no-progress"], "results/paper"),
     (amortized.main, ["--no-progress"], "results/amortized"),
     (refinement.main, ["--no-progress"], "results/refinement"),
+    (rl_baselines.main, ["--no-progress"], "results/rl-baselines"),
     (_script("calibrate_problems").main, ["--problems", "i4-car"], "results/problems"),
     (_script("plot_engines").main, [], "results/engines"),
 ]
@@ -144,6 +154,13 @@ TINY_AMORTIZED = [
     *("--budgets", "1", "--baseline-seeds", "1"),
 ]
 """amortized.py in seconds, as :data:`TINY_REFINEMENT` (one held-out engine)."""
+TINY_RL_BASELINES = [
+    *("--algorithms", "sac", "--train-steps", "sac=8", "--physics-evaluations", "8"),
+    *("--train-seeds", "0", "--n-test", "1", "--n-validation", "1", "--curve-points", "1"),
+    *("--reference-budget", "4", "--reference-seeds", "0", "--polish-rounds", "0"),
+]
+"""rl_baselines.py in seconds: one seed of SAC and of the physics network, a few steps each, one
+engine per split, 4-evaluation reference runs and no polish round; the same report."""
 
 QUICK_RUNS = [
     # the issue's search: a worse D than the committed one must leave results/best_known.json
@@ -155,6 +172,7 @@ QUICK_RUNS = [
     ["experiments/plot_engines.py"],
     ["experiments/refinement.py", *TINY_REFINEMENT],
     ["experiments/amortized.py", *TINY_AMORTIZED],
+    ["experiments/rl_baselines.py", *TINY_RL_BASELINES],
 ]
 RUN_FLAGS = {
     "best_known.py": ["--starts", "1", "--workers", "1", "--no-progress", "--no-polish"],
@@ -164,6 +182,7 @@ RUN_FLAGS = {
     "plot_engines.py": [],
     "refinement.py": ["--no-progress"],
     "amortized.py": ["--no-progress"],
+    "rl_baselines.py": ["--no-progress"],
 }
 
 
