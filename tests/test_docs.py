@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 import tomllib
 import yaml
-from test_outputs import TINY_AMORTIZED, TINY_REFINEMENT
+from test_outputs import TINY_AMORTIZED, TINY_REFINEMENT, TINY_RL_BASELINES
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -281,6 +281,7 @@ SHRINK: dict[str, list[str]] = {
     # or start, the smallest budget); the same training, evaluation and report
     "amortized.py": [*TINY_AMORTIZED, "--no-progress"],
     "refinement.py": [*TINY_REFINEMENT, "--no-progress"],
+    "rl_baselines.py": [*TINY_RL_BASELINES, "--no-progress"],
     # the calibration: one problem, 20 random designs and one CMA-ES run of each kind of 20
     # evaluations instead of 5 problems, 5000 and 2 x 3000; the same statistics and tables
     "calibrate_problems.py": [
