@@ -931,7 +931,7 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
             )
             lines.append(f"- {name}: IQM {s['iqm']:.3f} [{low:.3f}, {high:.3f}] {verdict}.")
         lines.append("")
-    lines += ["## Training cost", ""]
+    lines += ["## Training cost, and the learning curves at equal cost", ""]
     cost = []
     for name, per_seed in results["policies"].items():
         walls = [m["wall_time_s"] for m in per_seed.values()]
@@ -951,6 +951,7 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
             ["policy", "seeds", "simulator calls", "wall time (median)", "CPU time (median)"], cost
         ).rstrip("\n")
     )
+    lines += ["", *_equal_cost(results["policies"])]
     lines += [
         "",
         "![learning curves](learning_curves.png)",
@@ -959,6 +960,48 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "",
     ]
     return "\n".join(lines) + "\n"
+
+
+def curve_at(curve: Sequence[Mapping[str, float]], key: str, x: float) -> Mapping[str, float]:
+    """The learning curve's last point with ``key`` (evaluations or wall_time_s) at most x: what
+    the training had reached by then (its start if nothing)."""
+    reached = [p for p in curve if p[key] <= x]
+    return reached[-1] if reached else curve[0]
+
+
+def _equal_cost(policies: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[str]:
+    """The validation engines' geometric-mean penalised value of each policy at the simulator
+    calls and at the wall time of the cheapest training (median over seeds)."""
+    calls = min(int(np.median([m["evaluations"] for m in p.values()])) for p in policies.values())
+    wall = min(float(np.median([m["wall_time_s"] for m in p.values()])) for p in policies.values())
+    rows = []
+    for name, per_seed in policies.items():
+        at_calls = [curve_at(m["curve"], "evaluations", calls) for m in per_seed.values()]
+        at_wall = [curve_at(m["curve"], "wall_time_s", wall) for m in per_seed.values()]
+        rows.append(
+            [
+                name,
+                f"{np.median([p['geomean_penalized'] for p in at_calls]):.4g} "
+                f"({100 * np.median([p['feasible_share'] for p in at_calls]):.0f} %)",
+                f"{np.median([p['geomean_penalized'] for p in at_wall]):.4g} "
+                f"({100 * np.median([p['feasible_share'] for p in at_wall]):.0f} %)",
+            ]
+        )
+    head = [
+        "policy",
+        f"after {calls} simulator calls",
+        f"after {wall:.0f} s of training",
+    ]
+    return [
+        "Validation engines' geometric-mean penalised value (feasible share), median over "
+        "seeds, at the last learning-curve point within the cheapest training's simulator calls "
+        "and wall time (the curves have "
+        "a point every tenth of a training, so a point may lie up to that much before). The "
+        "trainings shared the machine's two cores with each other, so wall times are longer "
+        "than the CPU times and vary with the load; the simulator calls are exact:",
+        "",
+        simple_markdown_table(head, rows).rstrip("\n"),
+    ]
 
 
 def _ranges_text(r: EngineRanges) -> str:
