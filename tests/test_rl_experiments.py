@@ -210,6 +210,151 @@ def test_amortized_retrains_when_the_training_settings_change(tmp_path: Path) ->
     np.testing.assert_array_equal(A.predict(first, obs), A.predict(again, obs))
 
 
+def _sb3_untrained(algorithm: str, settings: Any) -> Any:
+    """The model training starts from, built here straight from SB3 (not through the module's
+    builder): the settings' vector environment, seed and options."""
+    from stable_baselines3 import PPO, SAC
+
+    from mount_env.benchmark._policy_experiments import _log_reward
+    from mount_env.sb3 import make_vec_env
+
+    options = dict(settings.algorithm_options[algorithm])
+    net_arch = list(options.pop("net_arch"))
+    if algorithm == "sac":
+        options["buffer_size"] = settings.train_steps["sac"]
+        options["learning_starts"] = min(options["learning_starts"], settings.train_steps["sac"])
+    venv = make_vec_env(A.ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs)
+    cls = {"ppo": PPO, "sac": SAC}[algorithm]
+    return cls(
+        "MlpPolicy",
+        _log_reward(venv),
+        seed=settings.train_seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs={"net_arch": net_arch},
+        **options,
+    )
+
+
+def test_amortized_one_evaluation_baselines(tmp_path: Path) -> None:
+    """Each one-evaluation row is what its definition says, computed here another way: the
+    centre is the environment's step with action 0, the nominal design is i4-car's best known
+    on the engine, random @1 the median random run's first cell, the untrained policy a freshly
+    built SB3 model's action; building the untrained models leaves the random states alone."""
+    import random
+
+    import torch
+
+    settings = A.AmortizedSettings(out=tmp_path / "am", **TINY_AMORTIZED)
+    legacy = np.random.get_state  # the global state is what must be kept
+    states = (random.getstate(), legacy()[1].copy(), torch.get_rng_state().clone())
+    A.untrained_policies(settings)
+    assert random.getstate() == states[0]
+    np.testing.assert_array_equal(legacy()[1], states[1])
+    assert torch.equal(torch.get_rng_state(), states[2])
+    results = _run_quiet(A.run, settings)
+    saved = json.loads((settings.out / "results.json").read_text())
+    env = gym.make(A.ENV_ID, **settings.env_kwargs)
+    nominal = np.asarray(problems.get("i4-car").best_known.design)
+    models = {a: _sb3_untrained(a, settings) for a in settings.algorithms}
+    for row in saved["engines"]:
+        one = row["one_evaluation"]
+        assert list(one) == [
+            "centre",
+            "nominal design",
+            "random @1",
+            "ppo untrained",
+            "sac untrained",
+        ]
+        obs, _ = env.reset(seed=row["engine_seed"])
+        _, reward, *_, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert _close(info["value"], one["centre"]["value"])
+        assert _close(-reward, one["centre"]["penalized"])
+        ev = A.held_out_problem(settings, row["engine_seed"]).evaluate(nominal[None, :])
+        assert _close(float(ev.value[0]), one["nominal design"]["value"])
+        assert bool(ev.feasible[0]) == one["nominal design"]["feasible"]
+        first = row["baselines"]["random"][0]
+        assert first["budget"] == 1 and one["random @1"] == first
+        for algorithm, model in models.items():
+            action, _ = model.predict(obs, deterministic=True)
+            env.reset(seed=row["engine_seed"])
+            _, reward, *_, info = env.step(action)
+            assert _close(info["value"], one[f"{algorithm} untrained"]["value"])
+            assert _close(-reward, one[f"{algorithm} untrained"]["penalized"])
+        if one["nominal design"]["feasible"]:  # it counts for the best known
+            assert row["best_known"] <= one["nominal design"]["value"]
+    summary = saved["one_evaluation"]
+    for name, entry in summary.items():
+        gaps = [
+            math.inf
+            if r["one_evaluation"][name]["gap"] is None
+            else r["one_evaluation"][name]["gap"]
+            for r in saved["engines"]
+        ]
+        median = A.quantile(gaps, 0.5)
+        assert entry["median_gap"] == ("inf" if math.isinf(median) else median)
+    assert saved["fixed_design_gap"] == summary["nominal design"]["median_gap"]
+
+    def order(entry: dict[str, Any]) -> tuple[float, float]:
+        return tuple(
+            math.inf if entry[k] == "inf" else entry[k] for k in ("median_gap", "median_ratio")
+        )
+
+    best = saved["best_one_evaluation"]
+    assert order(summary[best]) == min(order(e) for e in summary.values())
+    assert f"Best one-evaluation baseline: {best}" in results["table"]
+    assert "Fixed-design gap" in results["table"]
+
+    # --verify re-predicts the untrained policies; a changed untrained value is caught
+    agrees, text = A.verify(settings.out)
+    assert agrees, text
+    assert text.count("untrained (built as training builds it)") == 2 * len(saved["engines"])
+    saved["engines"][0]["one_evaluation"]["sac untrained"]["value"] *= 1.01
+    (settings.out / "results.json").write_text(json.dumps(saved))
+    agrees, text = A.verify(settings.out)
+    assert not agrees and text.count("| DIFFERS |") == 1 and "sac untrained" in text
+
+
+def test_amortized_rerender_of_an_old_result_gives_a_fresh_run_s_numbers(tmp_path: Path) -> None:
+    """A result made before the one-evaluation baselines (their cells and summaries removed, the
+    best known of the searches alone) re-rendered from results.json: the same rows, best known
+    and summaries as a fresh run, no training, no baseline run."""
+    settings = A.AmortizedSettings(out=tmp_path / "am", **TINY_AMORTIZED)
+    _run_quiet(A.run, settings)
+    fresh = json.loads((settings.out / "results.json").read_text())
+    old = json.loads(json.dumps(fresh))
+    for key in ("one_evaluation", "fixed_design_gap", "best_one_evaluation"):
+        del old[key]
+    del old["policies_beat_best_one_evaluation"]
+    for row in old["engines"]:
+        del row["one_evaluation"]
+        cells = list(row["policies"].values()) + [c for cs in row["baselines"].values() for c in cs]
+        feasible = [c["value"] for c in cells if c["feasible"]]
+        row["best_known"] = min(feasible) if feasible else None  # two seeds: the median is the best
+    (settings.out / "results.json").write_text(json.dumps(old))
+    (settings.out / "runs.jsonl").unlink()  # no baseline may run: there is no store
+    text = A.rerender(settings.out)
+    assert not (settings.out / "runs.jsonl").exists()
+    again = json.loads((settings.out / "results.json").read_text())
+    assert again["provenance"]["rendered"]["what"] == A.RERENDERED
+    for key in ("one_evaluation", "fixed_design_gap", "best_one_evaluation", "summary", "curves"):
+        assert again[key] == fresh[key], key
+    for a, b in zip(again["engines"], fresh["engines"], strict=True):
+        assert a["best_known"] == b["best_known"]
+        for name, cell in b["one_evaluation"].items():
+            mine = a["one_evaluation"][name]
+            assert (
+                again["designs"][mine["design_index"]]["design"]
+                == (fresh["designs"][cell["design_index"]]["design"])
+            )
+            assert {k: v for k, v in mine.items() if k != "design_index"} == {
+                k: v for k, v in cell.items() if k != "design_index"
+            }
+    assert "Best one-evaluation baseline" in text
+    with pytest.raises(ValueError, match="already"):
+        A.rerender(settings.out)
+
+
 # --- sequential refinement -----------------------------------------------------------------------
 
 

@@ -393,7 +393,12 @@ def test_amortized_verify_re_evaluates_designs_and_policies_and_catches_a_change
     assert code == 1, text
     differ = [line for line in text.splitlines() if line.endswith("| DIFFERS |")]
     assert len(differ) == 1 and engine["problem"] in differ[0] and "sac policy" in differ[0]
-    assert text.count("| agrees |") == len(results["engines"]) * 3 - 1  # designs, ppo, sac
+    untrained = sum(
+        f"{a} untrained" in row.get("one_evaluation", {})
+        for row in results["engines"]
+        for a in ("ppo", "sac")
+    )  # designs, ppo and sac per engine, and the untrained policies' checks
+    assert text.count("| agrees |") == len(results["engines"]) * 3 + untrained - 1
     assert (folder / "results.json").read_text(encoding="utf-8") == json.dumps(results)
 
 

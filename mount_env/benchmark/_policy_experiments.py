@@ -492,6 +492,34 @@ def train_or_load(
     return TrainedPolicy(algorithm, model, int(model.num_timesteps), wall, cpu, False, zip_path)
 
 
+def untrained_model(
+    algorithm: str,
+    make_venv: Callable[[], Any],
+    seed: int,
+    options: Mapping[str, Any],
+    steps: int,
+    reward: str = "log",
+) -> Any:
+    """The SB3 model exactly as :func:`train_or_load` builds it before learning (same vector
+    environment, seed and options), never trained: the untrained-policy baseline, which says how
+    much of a policy's design its training made. The global and torch random states are kept, so
+    that building it changes no other result."""
+    with _quiet_torch():
+        venv = make_venv()
+        if reward == "log":
+            venv = _log_reward(venv)
+        model = _build_model(algorithm, venv, seed, options, steps)
+        venv.close()
+    return model
+
+
+def predict_model(model: Any, observation: np.ndarray) -> np.ndarray:
+    """An SB3 model's deterministic action for one observation (random states kept)."""
+    with _quiet_torch():
+        action, _ = model.predict(observation, deterministic=True)
+    return np.asarray(action, dtype=np.float64).reshape(-1)
+
+
 def predict(policy: TrainedPolicy, observation: np.ndarray) -> np.ndarray:
     """The policy's deterministic action for one observation."""
     with _quiet_torch():
@@ -890,13 +918,48 @@ def baseline_tables(
     return lines
 
 
-def write_results(out: Path, text: str, results: Mapping[str, Any]) -> None:
+def write_results(
+    out: Path,
+    text: str,
+    results: Mapping[str, Any],
+    prov: tuple[Mapping[str, Any], str] | None = None,
+) -> None:
     """``results.md`` (the report's text) and ``results.json`` (∞ as "inf") in ``out``, each
-    with the provenance of the numbers (command, commit, versions, platform)."""
-    prov = result_provenance()
-    atomic_write_text(out / "results.md", text.rstrip("\n") + "\n\n" + provenance.markdown(prov))
-    stored = {**results, "provenance": prov}
+    with the provenance of the numbers (command, commit, versions, platform); ``prov``: another
+    provenance (record, markdown section), e.g. :func:`rerendered_provenance`."""
+    if prov is None:
+        record = result_provenance()
+        prov = (record, provenance.markdown(record))
+    record, section = prov
+    atomic_write_text(out / "results.md", text.rstrip("\n") + "\n\n" + section)
+    stored = {**results, "provenance": record}
     atomic_write_text(out / "results.json", json.dumps(_finite_json(stored), indent=1) + "\n")
+
+
+def rerendered_provenance(
+    folder: Path, old: Mapping[str, Any], command: str, what: str
+) -> tuple[dict[str, Any], str]:
+    """The provenance of a committed result whose tables are re-rendered from its results.json
+    (no training, no baseline run): the old record and its results.md lines kept (they still
+    say how the runs and policies were made), this rendering's command, commit, versions and
+    platform added with ``what`` it changed."""
+    now = provenance.collect(command)
+    record = dict(old) if "made" in old else {"made": dict(old)}
+    if "rendered" in record:
+        raise ValueError(f"{folder}: its results were re-rendered already ({record['rendered']})")
+    record["rendered"] = {**now, "what": what}
+    md = (Path(folder) / "results.md").read_text(encoding="utf-8")
+    kept = md.split("## Provenance", 1)[1].strip().splitlines() if "## Provenance" in md else []
+    versions = ", ".join(f"{k} {v}" for k, v in now["versions"].items() if v is not None)
+    plat = now["platform"]
+    lines = ["## Provenance", "", *(line for line in kept if line.startswith("- "))]
+    lines += [
+        f"- re-rendered by `{command}` at mount-env commit `{now['commit']}`: {what}",
+        f"- re-rendered with: {versions}",
+        f"- re-rendered on: {plat.get('cpu')}, {plat.get('cores')} logical cores, "
+        f"{plat.get('os')}, Python {plat.get('python')}",
+    ]
+    return record, "\n".join(lines) + "\n"
 
 
 def csv_names(text: str) -> tuple[str, ...]:
@@ -961,6 +1024,14 @@ def add_output_flags(parser: argparse.ArgumentParser, default: Any) -> None:
         "committed policies' designs (value within 1e-4 relative: float32 networks); exit 0 when "
         "all agree, 1 with the differences listed. Takes only --out",
     )
+    parser.add_argument(
+        "--rerender",
+        action="store_true",
+        help="no training and no baseline run: add the one-evaluation baselines (centre, "
+        "nominal design, untrained policy, ...) to a committed OUT/results.json made before "
+        "they existed and write its report again (the committed runs' store is not kept). "
+        "Takes only --out",
+    )
 
 
 def checked_out(args: argparse.Namespace, default: Any) -> Path:
@@ -991,18 +1062,22 @@ def baseline_fields(
 
 
 def verify_main(
-    args: Sequence[str], default_out: Path, verify: Callable[[Path], tuple[bool, str]]
+    args: Sequence[str],
+    default_out: Path,
+    verify: Callable[[Path], tuple[bool, str]],
+    flag: str = "--verify",
 ) -> int:
-    """``--verify [--out DIR]`` of a policy experiment: only these flags (the settings come from
-    ``DIR/results.json``); exit 0 when every check agrees, 1 when one differs, 2 on bad input."""
-    rest = [a for a in args if a != "--verify"]
+    """``--verify [--out DIR]`` of a policy experiment (or another ``flag`` of that form, such as
+    ``--rerender``): only these flags (the settings come from ``DIR/results.json``); exit 0 when
+    every check agrees, 1 when one differs, 2 on bad input."""
+    rest = [a for a in args if a != flag]
     folder = Path(default_out)
     if rest[:1] == ["--out"] and len(rest) == 2:
         folder, rest = Path(rest[1]), []
     try:
         if rest:
             raise ValueError(
-                "--verify reads every setting from OUT/results.json and takes only --out DIR; "
+                f"{flag} reads every setting from OUT/results.json and takes only --out DIR; "
                 f"drop {' '.join(rest)}"
             )
         agrees, text = verify(folder)

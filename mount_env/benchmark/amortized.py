@@ -17,8 +17,13 @@ Conventions (shared with :mod:`.refinement`):
   value, infeasible ones by penalised value. "Best so far" and "matches" use this order.
 - **Median over seeds** is the *median run* in that order (the lower middle one for an even
   count), so that every reported value is the problem's value of a reported design.
-- **Best known** per engine: the best feasible value any method found on it (policies
-  included). Gap = value / best known − 1; an infeasible design has no gap (∞ in the medians).
+- **Best known** per engine: the best feasible value any method found on it (policies and
+  the one-evaluation baselines included).
+- **One-evaluation baselines** (:data:`ONE_EVALUATION`, the policies' budget): the box centre,
+  the nominal best-known design applied unchanged, random search's first evaluation and the
+  untrained policy. A policy's claim is stated against the best of them; the nominal design's
+  median gap is the *fixed-design gap*, the room there is for amortisation.
+- Gap = value / best known − 1; an infeasible design has no gap (∞ in the medians).
 - **Break-even** per engine: the smallest budget at which the median CMA-ES run is at least as
   good as the policy's design; the report gives the median over engines ("> B" for never).
 - **Amortisation**: training evaluations / (break-even − evaluations the policy spends per
@@ -85,6 +90,7 @@ from ._policy_experiments import (
     parse_mapping,
     policy_path,
     predict,
+    predict_model,
     quantile,
     rank_key,
     run_fields,
@@ -93,6 +99,7 @@ from ._policy_experiments import (
     train_or_load,
     training_identity,
     training_time_text,
+    untrained_model,
     value_cell,
     verify_main,
     write_results,
@@ -491,20 +498,207 @@ def _spread(engines: Sequence[HeldOut], best: Mapping[int, dict[str, Any]], cmae
     return out
 
 
+ONE_EVALUATION = ("centre", "nominal design", "random @1")
+"""The baselines that spend the policies' budget, one evaluation per engine (with each
+algorithm's untrained policy after them): the box centre (action 0), the base problem's
+best-known design applied unchanged (for a family, each member's own), and the median random
+search run's first evaluation."""
+
+
+def nominal_design(problem_name: str) -> np.ndarray | None:
+    """The registered problem's best-known physical design (``i4-car@10000003`` → i4-car's):
+    the one fixed design a policy must beat to have learnt anything engine-specific."""
+    from .. import problems as registry
+
+    known = registry.get(problem_name.split("@")[0]).best_known
+    return None if known is None else np.asarray(known.design, dtype=float)
+
+
+def untrained_policies(settings: AmortizedSettings) -> dict[str, Any]:
+    """Every algorithm's SB3 model as training builds it (same vector environment, seed and
+    options), not trained (:func:`~._policy_experiments.untrained_model`)."""
+    from ..sb3 import make_vec_env
+
+    def make_venv() -> Any:
+        return make_vec_env(
+            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
+        )
+
+    return {
+        name: untrained_model(
+            name,
+            make_venv,
+            settings.train_seed,
+            settings.algorithm_options[name],
+            settings.train_steps[name],
+            settings.reward,
+        )
+        for name in settings.algorithms
+    }
+
+
+def one_evaluation_entries(engine: HeldOut, untrained: Mapping[str, Any]) -> dict[str, Any]:
+    """The centre's, the nominal design's and each untrained policy's design on ``engine``, each
+    evaluated once (random @1 comes from the stored random-search runs)."""
+    problem = engine.problem
+    centre = problem.space.to_physical(np.zeros((1, problem.dim)))[0]
+    out = {"centre": evaluate_design(problem, centre)}
+    nominal = nominal_design(problem.name)
+    if nominal is not None:
+        out["nominal design"] = evaluate_design(problem, nominal)
+    for name, model in untrained.items():
+        action = predict_model(model, engine.observation)
+        out[f"{name} untrained"] = evaluate_design(problem, engine.design_of(action))
+    return out
+
+
+def _random_at_one(row: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The median random-search run's cell at budget 1, if the row has one."""
+    for cell in row["baselines"].get("random", []):
+        if cell["budget"] == 1:
+            return dict(cell)
+    return None
+
+
+def _rescore(cell: Mapping[str, Any], best: float | None) -> dict[str, Any]:
+    """``cell`` with its gap and ratio against ``best`` (its other keys kept)."""
+    return {**cell, **_cell(cell, best, int(cell["design_index"]))}
+
+
+def _row_cells(row: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    cells = list(row["policies"].values()) + list(row.get("one_evaluation", {}).values())
+    return cells + [c for cs in row["baselines"].values() for c in cs]
+
+
+def _best_known(
+    row: dict[str, Any], designs: Sequence[Mapping[str, Any]], searched: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """Set the row's best known, the best feasible value of its cells and of ``searched`` (the
+    best entry of every baseline run, not only the median ones), and every cell's gap and ratio
+    against it; return that value and its design (for :func:`_spread`)."""
+    found = [
+        {"value": c["value"], "design": designs[c["design_index"]]["design"]}
+        for c in _row_cells(row)
+        if c["feasible"]
+    ]
+    found += [] if searched is None else [searched]
+    best = min(found, key=lambda e: e["value"]) if found else {"value": None, "design": None}
+    value = None if best["value"] is None else float(best["value"])
+    row["best_known"] = value
+    row["policies"] = {n: _rescore(c, value) for n, c in row["policies"].items()}
+    row["one_evaluation"] = {n: _rescore(c, value) for n, c in row["one_evaluation"].items()}
+    row["baselines"] = {o: [_rescore(c, value) for c in cs] for o, cs in row["baselines"].items()}
+    return {"value": value, "design": best["design"]}
+
+
+def _add_one_evaluation(
+    row: dict[str, Any],
+    engine: HeldOut,
+    untrained: Mapping[str, Any],
+    designs: _Designs,
+) -> None:
+    """The row's one-evaluation baselines (cells without gaps yet: :func:`_best_known`)."""
+    instance = {"engine_seed": engine.seed, "problem": engine.problem.name}
+    entries = one_evaluation_entries(engine, untrained)
+    cells = {n: _cell(e, None, designs.add(instance, e)) for n, e in entries.items()}
+    random_one = _random_at_one(row)
+    if random_one is not None:
+        cells["random @1"] = random_one
+    order = [*ONE_EVALUATION, *(f"{n} untrained" for n in untrained)]
+    row["one_evaluation"] = {n: cells[n] for n in order if n in cells}
+
+
+def _gap_summary(cells: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    return {
+        **_quartiles([_gap_or_inf(c) for c in cells], "gap"),
+        **_quartiles([_gap_or_inf(c, "ratio") for c in cells], "ratio"),
+        "feasible_share": float(np.mean([c["feasible"] for c in cells])),
+    }
+
+
+def _better(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Summary ``a`` better than ``b``: a lower median gap (∞ if infeasible), then ratio."""
+    return (a["median_gap"], a["median_ratio"]) < (b["median_gap"], b["median_ratio"])
+
+
+def _summarise(
+    settings: AmortizedSettings,
+    per_engine: Sequence[Mapping[str, Any]],
+    training: Mapping[str, Mapping[str, Any]],
+) -> dict[str, Any]:
+    """Curves, policy summaries and one-evaluation summaries from the rows' cells; ``training``:
+    each policy's training_evaluations, training_wall_time_s and training_cpu_time_s."""
+    curves: dict[str, dict[str, list[Any]]] = {}
+    for optimizer in settings.baselines:
+        curve: dict[str, list[Any]] = {
+            "budget": list(settings.budgets),
+            **{f"{q}_{n}": [] for n in ("gap", "ratio") for q in ("median", "q25", "q75")},
+            "feasible_share": [],
+        }
+        for k in range(len(settings.budgets)):
+            cells = [row["baselines"][optimizer][k] for row in per_engine]
+            for key, value in _gap_summary(cells).items():
+                curve[key].append(value)
+        curves[optimizer] = curve
+    summary: dict[str, Any] = {}
+    for name, trained in training.items():
+        entry: dict[str, Any] = {
+            **_gap_summary([row["policies"][name] for row in per_engine]),
+            "training_evaluations": int(trained["training_evaluations"]),
+            "training_wall_time_s": float(trained["training_wall_time_s"]),
+            "training_cpu_time_s": float(trained["training_cpu_time_s"]),
+        }
+        if "cmaes" in settings.baselines:
+            breakevens = [
+                math.inf if row["break_even"][name] is None else float(row["break_even"][name])
+                for row in per_engine
+            ]
+            median_be = quantile(breakevens, 0.5)
+            entry["break_even_median"] = median_be
+            entry["break_even_never_share"] = float(np.mean(np.isinf(breakevens)))
+            largest = settings.budgets[-1]
+            # never within the largest budget: training pays off after fewer engines than this
+            entry["amortisation"] = amortisation(
+                entry["training_evaluations"], largest if math.isinf(median_be) else median_be, 1
+            )
+            entry["amortisation_is_upper_bound"] = math.isinf(median_be)
+        summary[name] = entry
+    one = {
+        name: _gap_summary([row["one_evaluation"][name] for row in per_engine])
+        for name in per_engine[0]["one_evaluation"]
+        if all(name in row["one_evaluation"] for row in per_engine)
+    }
+    best_one = None
+    for name, entry in one.items():
+        if best_one is None or _better(entry, one[best_one]):
+            best_one = name
+    return {
+        "summary": summary,
+        "curves": curves,
+        "one_evaluation": one,
+        "fixed_design_gap": one.get("nominal design", {}).get("median_gap"),
+        "best_one_evaluation": best_one,
+        "policies_beat_best_one_evaluation": {
+            name: None if best_one is None else _better(entry, one[best_one])
+            for name, entry in summary.items()
+        },
+    }
+
+
 def analyse(
     settings: AmortizedSettings,
     engines: Sequence[HeldOut],
     policies: Mapping[str, TrainedPolicy],
     records: Mapping[str, Mapping[str, Any]],
+    untrained: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The results (everything ``results.json`` holds) from the policies and the stored runs."""
+    """The results (everything ``results.json`` holds) from the policies and the stored runs;
+    ``untrained``: the untrained models (:func:`untrained_policies` when None)."""
+    untrained = untrained_policies(settings) if untrained is None else untrained
     designs = _Designs()
     per_engine = []
-    summary: dict[str, Any] = {}
-    best_of: dict[int, dict[str, Any]] = {}
     cmaes_final: dict[int, list[list[float]]] = {}
-    curves: dict[str, dict[str, list[Any]]] = {}
-    breakevens: dict[str, list[float]] = {a: [] for a in policies}
+    best_of: dict[int, dict[str, Any]] = {}
     for engine in engines:
         instance = {"engine_seed": engine.seed, "problem": engine.problem.name}
         zero_shot = {
@@ -524,25 +718,20 @@ def analyse(
                 for r in runs["cmaes"]
                 if r["at_budgets"][-1]["feasible"]
             ]
-        candidates = [e for e in zero_shot.values() if e["feasible"]]
-        candidates += [
-            a for rs in runs.values() for r in rs for a in r["at_budgets"] if a["feasible"]
-        ]
-        best_entry = min(candidates, key=rank_key) if candidates else None
-        best = None if best_entry is None else float(best_entry["value"])
-        best_of[engine.seed] = {
-            "value": best,
-            "design": None if best_entry is None else best_entry["design"],
-        }
-        row: dict[str, Any] = {**instance, "best_known": best, "policies": {}, "baselines": {}}
+        row: dict[str, Any] = {**instance, "best_known": None, "policies": {}, "baselines": {}}
         for name, entry in zero_shot.items():
-            row["policies"][name] = _cell(entry, best, designs.add(instance, entry))
+            row["policies"][name] = _cell(entry, None, designs.add(instance, entry))
         for optimizer, rs in runs.items():
             cells = []
             for budget, seed, median in median_runs_by_budget(rs, settings.budgets):
-                cell = _cell(median, best, designs.add(instance, median))
+                cell = _cell(median, None, designs.add(instance, median))
                 cells.append({"budget": budget, "seed": seed, **cell})
             row["baselines"][optimizer] = cells
+        searched = [a for rs in runs.values() for r in rs for a in r["at_budgets"] if a["feasible"]]
+        _add_one_evaluation(row, engine, untrained, designs)
+        best_of[engine.seed] = _best_known(
+            row, designs.items, min(searched, key=rank_key) if searched else None
+        )
         if "cmaes" in runs:
             by_budget = [
                 {
@@ -553,57 +742,27 @@ def analyse(
                 }
                 for c in row["baselines"]["cmaes"]
             ]
-            row["break_even"] = {}
-            for name, entry in zero_shot.items():
-                b = break_even(entry, by_budget)
-                row["break_even"][name] = b
-                breakevens[name].append(math.inf if b is None else float(b))
+            row["break_even"] = {name: break_even(e, by_budget) for name, e in zero_shot.items()}
         per_engine.append(row)
-    for optimizer in settings.baselines:
-        curve: dict[str, list[Any]] = {
-            "budget": list(settings.budgets),
-            **{f"{q}_{n}": [] for n in ("gap", "ratio") for q in ("median", "q25", "q75")},
-            "feasible_share": [],
+    training = {
+        name: {
+            "training_evaluations": p.evaluations,
+            "training_wall_time_s": p.wall_time_s,
+            "training_cpu_time_s": p.cpu_time_s,
         }
-        for k in range(len(settings.budgets)):
-            cells = [row["baselines"][optimizer][k] for row in per_engine]
-            for n in ("gap", "ratio"):
-                for key, value in _quartiles([_gap_or_inf(c, n) for c in cells], n).items():
-                    curve[key].append(value)
-            curve["feasible_share"].append(float(np.mean([c["feasible"] for c in cells])))
-        curves[optimizer] = curve
-    for name, policy in policies.items():
-        cells = [row["policies"][name] for row in per_engine]
-        entry: dict[str, Any] = {
-            **_quartiles([_gap_or_inf(c) for c in cells], "gap"),
-            **_quartiles([_gap_or_inf(c, "ratio") for c in cells], "ratio"),
-            "feasible_share": float(
-                np.mean([row["policies"][name]["feasible"] for row in per_engine])
-            ),
-            "training_evaluations": policy.evaluations,
-            "training_wall_time_s": policy.wall_time_s,
-            "training_cpu_time_s": policy.cpu_time_s,
-        }
-        if "cmaes" in settings.baselines:
-            median_be = quantile(breakevens[name], 0.5)
-            entry["break_even_median"] = median_be
-            entry["break_even_never_share"] = float(np.mean(np.isinf(breakevens[name])))
-            largest = settings.budgets[-1]
-            # never within the largest budget: training pays off after fewer engines than this
-            entry["amortisation"] = amortisation(
-                policy.evaluations, largest if math.isinf(median_be) else median_be, 1
-            )
-            entry["amortisation_is_upper_bound"] = math.isinf(median_be)
-        summary[name] = entry
+        for name, p in policies.items()
+    }
+    parts = _summarise(settings, per_engine, training)
     return {
         "experiment": "amortized",
         "settings": settings.to_dict(),
         "mount_env": _version(),
-        "summary": summary,
-        "curves": curves,
+        "summary": parts.pop("summary"),
+        "curves": parts.pop("curves"),
         "spread": _spread(engines, best_of, cmaes_final),
         "engines": per_engine,
         "designs": designs.items,
+        **parts,
     }
 
 
@@ -622,7 +781,11 @@ def _budget_text(b: float, largest: int) -> str:
     return f"> {largest}" if math.isinf(b) else f"{b:g}"
 
 
-def write_report(settings: AmortizedSettings, results: Mapping[str, Any]) -> str:
+def write_report(
+    settings: AmortizedSettings,
+    results: Mapping[str, Any],
+    prov: tuple[Mapping[str, Any], str] | None = None,
+) -> str:
     """``results.md``, ``results.json`` and ``value_vs_budget.png`` in ``settings.out``."""
     out = settings.out
     largest = settings.budgets[-1]
@@ -642,11 +805,16 @@ def write_report(settings: AmortizedSettings, results: Mapping[str, Any]) -> str
         "is that run's best so far (anytime curves); the cell is the median run",
         "- order of designs: feasible before infeasible, then by value (infeasible: by penalised "
         "value, shown as `× P`); best known per engine = the best feasible value any method found "
-        "on it; gap = value / best known − 1 (∞ if infeasible); ratio = penalised value / best "
-        "known (= 1 + gap when feasible; the plot's axis)",
+        "on it (the one-evaluation baselines included); gap = value / best known − 1 (∞ if "
+        "infeasible); ratio = penalised value / best known (= 1 + gap when feasible; the plot's "
+        "axis)",
         "- break-even: per engine, the smallest budget at which the median CMA-ES run is at least "
         "as good as the policy's design; amortisation = training evaluations / (break-even − 1), "
         "the engines after which the policy's training has paid off",
+        "- one-evaluation baselines (the policies' budget): the box centre (action 0), the nominal "
+        "design (the base problem's best-known design, unchanged on every engine), the median "
+        "random-search run's first evaluation, and each policy untrained (built as its training "
+        "builds it, same seed); the fixed-design gap is the nominal design's median gap",
         "",
         "## Policies",
         "",
@@ -684,7 +852,9 @@ def write_report(settings: AmortizedSettings, results: Mapping[str, Any]) -> str
                 training_time_text(s),
             ]
         )
-    lines += [simple_markdown_table(headers, rows), "## Baselines (median over engines)", ""]
+    lines += [simple_markdown_table(headers, rows)]
+    lines += one_evaluation_lines(results)
+    lines += ["## Baselines (median over engines)", ""]
     headers = ["budget"] + [f"{o} median gap [IQR] (feasible); ratio" for o in results["curves"]]
     rows = []
     for k, budget in enumerate(settings.budgets):
@@ -733,9 +903,20 @@ def write_report(settings: AmortizedSettings, results: Mapping[str, Any]) -> str
             ]
         rows.append(cells)
     lines += [simple_markdown_table(headers, rows)]
+    if results.get("one_evaluation"):
+        names = list(results["one_evaluation"])
+        table = [
+            [str(row["engine_seed"])] + [value_cell(row["one_evaluation"][n]) for n in names]
+            for row in results["engines"]
+        ]
+        lines += [
+            "### One-evaluation baselines",
+            "",
+            simple_markdown_table(["engine seed", *names], table),
+        ]
     lines += baseline_tables(settings, results["engines"], "engine_seed", "engine seed")
     text = "\n".join(lines)
-    write_results(out, text, results)
+    write_results(out, text, results, prov)
     _plot(
         out / "value_vs_budget.png",
         results["curves"],
@@ -745,6 +926,41 @@ def write_report(settings: AmortizedSettings, results: Mapping[str, Any]) -> str
         title="zero-shot policies vs per-engine optimisation",
     )
     return text
+
+
+def one_evaluation_lines(results: Mapping[str, Any]) -> list[str]:
+    """The one-evaluation baselines' table (the policies' budget) and the verdict line."""
+    one = results.get("one_evaluation")
+    if not one:
+        return []
+    headers = ["baseline (one evaluation per engine)", "median gap [IQR]", "median ratio"]
+    headers.append("feasible")
+    rows = [
+        [
+            name,
+            f"{_pct(s['median_gap'])} [{_pct(s['q25_gap'])}, {_pct(s['q75_gap'])}]",
+            _num(s["median_ratio"], 4),
+            f"{100 * s['feasible_share']:.0f} %",
+        ]
+        for name, s in one.items()
+    ]
+    lines = ["### One-evaluation baselines", "", simple_markdown_table(headers, rows)]
+    best = results["best_one_evaluation"]
+    verdicts = [
+        f"{name} {'better' if beats else 'worse'} than it (median gap "
+        f"{_pct(results['summary'][name]['median_gap'])})"
+        for name, beats in results["policies_beat_best_one_evaluation"].items()
+    ]
+    lines.append(
+        f"Best one-evaluation baseline: {best} (median gap {_pct(one[best]['median_gap'])}, "
+        f"ratio {_num(one[best]['median_ratio'], 4)}); " + ", ".join(verdicts) + "."
+    )
+    if results.get("fixed_design_gap") is not None:
+        lines.append(
+            f"Fixed-design gap (the nominal design's median gap, the room amortisation has): "
+            f"{_pct(results['fixed_design_gap'])}."
+        )
+    return [*lines, ""]
 
 
 def policies_of(results: Mapping[str, Any]) -> list[str]:
@@ -862,10 +1078,84 @@ def _settings_of(folder: Path, results: Mapping[str, Any]) -> AmortizedSettings:
     return AmortizedSettings(
         problems=tuple(stored["problems"]),
         ranges=ranges,
+        algorithms=tuple(stored["algorithms"]),
+        train_steps=stored["train_steps"],
+        algorithm_options=stored["algorithm_options"],
+        n_envs=stored["n_envs"],
+        train_seed=stored["train_seed"],
         test_seeds=tuple(stored["test_seeds"]),
+        budgets=tuple(stored["budgets"]),
+        baselines=tuple(stored["baselines"]),
+        baseline_seeds=tuple(stored["baseline_seeds"]),
+        reward=stored["reward"],
         out=folder,
         progress=False,
     )
+
+
+RERENDERED = (
+    "one-evaluation baselines (centre, nominal design, random @1 from the stored cells, untrained "
+    "policies) added and every gap recomputed against the new best known, from results.json and "
+    "the committed policies; no training, no baseline run"
+)
+
+
+def rerender(folder: Path, command: str | None = None) -> str:
+    """Add the one-evaluation baselines to a committed result made before they existed, from its
+    ``results.json`` (no training, no baseline run: the runs' stores are not committed), and
+    write its report again; the report's text."""
+    import json
+
+    from ._policy_experiments import rerendered_provenance
+
+    folder = Path(folder)
+    path = folder / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--out {folder}: no results.json to re-render")
+    results = json.loads(path.read_text(encoding="utf-8"))
+    if "one_evaluation" in results:
+        raise ValueError(f"--out {folder}: results.json has its one-evaluation baselines already")
+    settings = _settings_of(folder, results)
+    command = command or f"python experiments/amortized.py --rerender --out {folder}"
+    prov = rerendered_provenance(folder, results.pop("provenance", {}), command, RERENDERED)
+    env = _make_env(settings)
+    try:
+        engines = {seed: held_out(settings, seed, env) for seed in settings.test_seeds}
+    finally:
+        env.close()
+    untrained = untrained_policies(settings)
+    designs = _Designs()
+    designs.items = results["designs"]
+    best_of: dict[int, dict[str, Any]] = {}
+    for row in results["engines"]:
+        engine = engines[row["engine_seed"]]
+        old = row["best_known"]
+        searched = None
+        if old is not None:
+            same = [
+                d["design"]
+                for d in designs.items
+                if d["engine_seed"] == engine.seed and d["feasible"] and d["value"] == old
+            ]
+            searched = {"value": old, "design": same[0] if same else None}
+        _add_one_evaluation(row, engine, untrained, designs)
+        best_of[engine.seed] = _best_known(row, designs.items, searched)
+    training = {
+        name: {
+            k: s[k] for k in ("training_evaluations", "training_wall_time_s", "training_cpu_time_s")
+        }
+        for name, s in results["summary"].items()
+    }
+    parts = _summarise(settings, results["engines"], training)
+    spread = _spread(list(engines.values()), best_of, {})
+    for member, entry in spread.items():  # the CMA-ES seeds' spread needs every run: kept
+        if "median_rms_between_cmaes_seeds" in entry:
+            old_spread = results["spread"].get(member, {})
+            entry["median_rms_between_cmaes_seeds"] = old_spread.get(
+                "median_rms_between_cmaes_seeds"
+            )
+    results.update(parts, spread=spread)
+    return write_report(settings, results, prov)
 
 
 def verify(folder: Path) -> tuple[bool, str]:
@@ -934,6 +1224,29 @@ def verify(folder: Path) -> tuple[bool, str]:
                     ok,
                 )
             )
+    if any("one_evaluation" in row for row in results["engines"]):
+        untrained = untrained_policies(settings)
+        for row in results["engines"]:
+            engine = engines[row["engine_seed"]]
+            for algorithm, model in untrained.items():
+                cell = row["one_evaluation"].get(f"{algorithm} untrained")
+                if cell is None:
+                    continue
+                action = predict_model(model, engine.observation)
+                again = evaluate_design(engine.problem, engine.design_of(action))
+                ok = math.isclose(again["value"], cell["value"], rel_tol=POLICY_RTOL) and (
+                    again["feasible"] == cell["feasible"]
+                )
+                checks.append(
+                    Check(
+                        engine.problem.name,
+                        f"{algorithm} untrained (built as training builds it): value within "
+                        f"{POLICY_RTOL:g} relative",
+                        f"{cell['value']!r}{'' if cell['feasible'] else ' (infeasible)'}",
+                        f"{again['value']!r}{'' if again['feasible'] else ' (infeasible)'}",
+                        ok,
+                    )
+                )
     text = render(
         checks,
         committed=Path(folder),
@@ -941,7 +1254,8 @@ def verify(folder: Path) -> tuple[bool, str]:
         preamble=[
             "No training and no baseline run: each stored design re-evaluated on its held-out "
             f"engine (values within {BEST_KNOWN_RTOL:g} relative, feasibility equal), and each "
-            f"committed policy's design re-predicted (value within {POLICY_RTOL:g} relative)."
+            f"committed and untrained policy's design re-predicted (value within {POLICY_RTOL:g} "
+            "relative)."
         ],
     )
     return all(c.ok for c in checks), text
@@ -951,6 +1265,10 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if "--verify" in args:
         return verify_main(args, AmortizedSettings().out, verify)
+    if "--rerender" in args:
+        return verify_main(
+            args, AmortizedSettings().out, lambda f: (True, rerender(f) + "\n"), "--rerender"
+        )
     return script_main(
         parse_args, run, lambda results: results["table"] + "\n", argv, "experiments/amortized.py"
     )
