@@ -325,7 +325,7 @@ def test_amortized_rerender_of_an_old_result_gives_a_fresh_run_s_numbers(tmp_pat
     old = json.loads(json.dumps(fresh))
     for key in ("one_evaluation", "fixed_design_gap", "best_one_evaluation"):
         del old[key]
-    del old["policies_beat_best_one_evaluation"]
+    del old["policies_beat_best_one_evaluation"], old["nominal_is_best_known"]
     for row in old["engines"]:
         del row["one_evaluation"]
         cells = list(row["policies"].values()) + [c for cs in row["baselines"].values() for c in cs]
@@ -337,7 +337,8 @@ def test_amortized_rerender_of_an_old_result_gives_a_fresh_run_s_numbers(tmp_pat
     assert not (settings.out / "runs.jsonl").exists()
     again = json.loads((settings.out / "results.json").read_text())
     assert again["provenance"]["rendered"]["what"] == A.RERENDERED
-    for key in ("one_evaluation", "fixed_design_gap", "best_one_evaluation", "summary", "curves"):
+    keys = ("one_evaluation", "fixed_design_gap", "best_one_evaluation", "nominal_is_best_known")
+    for key in (*keys, "summary", "curves", "spread"):
         assert again[key] == fresh[key], key
     for a, b in zip(again["engines"], fresh["engines"], strict=True):
         assert a["best_known"] == b["best_known"]

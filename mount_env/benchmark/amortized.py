@@ -677,6 +677,9 @@ def _summarise(
         "curves": curves,
         "one_evaluation": one,
         "fixed_design_gap": one.get("nominal design", {}).get("median_gap"),
+        "nominal_is_best_known": sum(
+            row["one_evaluation"].get("nominal design", {}).get("gap") == 0.0 for row in per_engine
+        ),
         "best_one_evaluation": best_one,
         "policies_beat_best_one_evaluation": {
             name: None if best_one is None else _better(entry, one[best_one])
@@ -729,9 +732,14 @@ def analyse(
             row["baselines"][optimizer] = cells
         searched = [a for rs in runs.values() for r in rs for a in r["at_budgets"] if a["feasible"]]
         _add_one_evaluation(row, engine, untrained, designs)
-        best_of[engine.seed] = _best_known(
-            row, designs.items, min(searched, key=rank_key) if searched else None
-        )
+        _best_known(row, designs.items, min(searched, key=rank_key) if searched else None)
+        # the spread is of what the searches found (the nominal design is one for all engines)
+        found = searched + [e for e in zero_shot.values() if e["feasible"]]
+        best_found = min(found, key=rank_key) if found else None
+        best_of[engine.seed] = {
+            "value": None if best_found is None else float(best_found["value"]),
+            "design": None if best_found is None else best_found["design"],
+        }
         if "cmaes" in runs:
             by_budget = [
                 {
@@ -867,7 +875,14 @@ def write_report(
             )
         rows.append(row)
     lines += [simple_markdown_table(headers, rows), "![value vs budget](value_vs_budget.png)", ""]
-    lines += ["## Does the optimum move with the engine?", ""]
+    lines += [
+        "## Does the optimum move with the engine?",
+        "",
+        "Of the best design the searches (policies, CMA-ES and random-search runs) found per "
+        "engine; the one-evaluation baselines are left out (the nominal design is one design for "
+        "every engine).",
+        "",
+    ]
     for member, s in results["spread"].items():
         if "median_rms_between_engines" not in s:
             lines.append(f"- {member}: fewer than two engines with a feasible design")
@@ -958,7 +973,9 @@ def one_evaluation_lines(results: Mapping[str, Any]) -> list[str]:
     if results.get("fixed_design_gap") is not None:
         lines.append(
             f"Fixed-design gap (the nominal design's median gap, the room amortisation has): "
-            f"{_pct(results['fixed_design_gap'])}."
+            f"{_pct(results['fixed_design_gap'])}; it is the best known on "
+            f"{results['nominal_is_best_known']} of {len(results['engines'])} engines (no "
+            "search here beat it there)."
         )
     return [*lines, ""]
 
@@ -1126,7 +1143,6 @@ def rerender(folder: Path, command: str | None = None) -> str:
     untrained = untrained_policies(settings)
     designs = _Designs()
     designs.items = results["designs"]
-    best_of: dict[int, dict[str, Any]] = {}
     for row in results["engines"]:
         engine = engines[row["engine_seed"]]
         old = row["best_known"]
@@ -1139,7 +1155,7 @@ def rerender(folder: Path, command: str | None = None) -> str:
             ]
             searched = {"value": old, "design": same[0] if same else None}
         _add_one_evaluation(row, engine, untrained, designs)
-        best_of[engine.seed] = _best_known(row, designs.items, searched)
+        _best_known(row, designs.items, searched)
     training = {
         name: {
             k: s[k] for k in ("training_evaluations", "training_wall_time_s", "training_cpu_time_s")
@@ -1147,14 +1163,7 @@ def rerender(folder: Path, command: str | None = None) -> str:
         for name, s in results["summary"].items()
     }
     parts = _summarise(settings, results["engines"], training)
-    spread = _spread(list(engines.values()), best_of, {})
-    for member, entry in spread.items():  # the CMA-ES seeds' spread needs every run: kept
-        if "median_rms_between_cmaes_seeds" in entry:
-            old_spread = results["spread"].get(member, {})
-            entry["median_rms_between_cmaes_seeds"] = old_spread.get(
-                "median_rms_between_cmaes_seeds"
-            )
-    results.update(parts, spread=spread)
+    results.update(parts)  # the spread is of the searches' designs: unchanged
     return write_report(settings, results, prov)
 
 
