@@ -401,3 +401,29 @@ def test_the_readme_shows_the_committed_suite_ranking_and_links_every_problem():
     for problem in linked:
         assert f"(results/suite/{problem}/results.md)" in section, problem
         assert (ROOT / "results" / "suite" / problem / "results.md").is_file(), problem
+
+
+def test_each_problem_table_ends_with_the_box_centre_as_an_unranked_reference(tmp_path):
+    """The centre line is the problem's own evaluation of the normalised design 0, computed here;
+    it is in results.csv (so --verify compares it) and in the suite's problems table, and the
+    ranking does not count it as an optimiser."""
+    settings = tiny(tmp_path / "suite", optimizers=("random",), seeds=1)
+    with contextlib.redirect_stderr(io.StringIO()):
+        run_suite(settings)
+    rows = list(csv.DictReader((settings.out / "results.csv").open(encoding="utf-8")))
+    suite_md = (settings.out / "results.md").read_text(encoding="utf-8")
+    assert "centre" not in suite_md.split("## Ranking", 1)[1].split("## Runtime", 1)[0]
+    for name in TWO:
+        problem = problems.get(name)
+        ev = problem.evaluate(problem.space.to_physical(np.zeros((1, problem.dim))))
+        value, feasible = float(ev.value[0]), bool(ev.feasible[0])
+        row = next(r for r in rows if r["problem"] == name)
+        assert math.isclose(float(row["centre_value"]), value, rel_tol=1e-12)
+        assert int(row["centre_feasible"]) == int(feasible)
+        page = (settings.out / name / "results.md").read_text(encoding="utf-8")
+        line = next(x for x in page.splitlines() if x.startswith("| *centre*"))
+        assert f"{value:.2f}" in line
+        assert line.endswith("| 100% |" if feasible else "| 0% |")
+        assert line.count("|") == page.splitlines()[page.splitlines().index(line) - 1].count("|")
+        shown = f"{value:.2f} {problem.unit}" + ("" if feasible else " (infeasible)")
+        assert f"[`{name}`]" in suite_md and f"| {shown} |" in suite_md

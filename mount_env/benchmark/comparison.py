@@ -705,6 +705,34 @@ def write_provenance(out: Path, prov: Mapping[str, Any]) -> None:
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=2) + "\n")
 
 
+def centre_entry(problem: Any) -> dict[str, Any]:
+    """The box centre's verdict (normalised design 0, one deterministic evaluation): the
+    reference line of a problem's table, what a design with no search at all gets."""
+    ev = problem.evaluate(problem.space.to_physical(np.zeros((1, problem.dim))))
+    return {
+        "value": float(ev.value[0]),
+        "penalized": float(ev.penalized[0]),
+        "feasible": bool(ev.feasible[0]),
+    }
+
+
+def _centre_row(centre: Mapping[str, Any], target: float | None, symbol: str) -> str:
+    """The centre as a table line under the optimisers' rows (same columns; not ranked)."""
+    value = centre["value"]
+    if centre["feasible"]:
+        shown = f"{value:.2f} [{value:.2f}, {value:.2f}] | {value:.2f}"
+        reached = target is not None and value <= target
+    else:
+        shown = f"inf (infeasible, {symbol} {value:.2f}) | inf"
+        reached = False
+    hit = "—" if target is None else ("100%" if reached else "0%")
+    feasible = "100%" if centre["feasible"] else "0%"
+    return (
+        f"| *centre* (reference: one evaluation, not ranked) | 1 | {shown} | {hit} "
+        f"| {'1' if reached else '—'} | — | — | {feasible} |\n"
+    )
+
+
 def _problem_section(
     settings: SuiteSettings,
     problem_name: str,
@@ -726,6 +754,7 @@ def _problem_section(
     target = None if best_known is None else best_known * (1.0 + TARGET_MARGIN)
     rows = summarize(records, -math.inf if target is None else target)
     table = markdown_table(rows, target, symbol, unit, feasible_column=True, wall_time_column=True)
+    centre = centre_entry(problem)
     if best_known is None:
         reference = (
             f"- best known {symbol}: none, and no run found a feasible design: no target "
@@ -754,8 +783,11 @@ def _problem_section(
         "- median wall time / run: on the machine that made the table (its provenance below), "
         "each run's optimisation alone; not reproducible, so it is not in `results.csv` and "
         "`--verify` does not compare it (`../timings.md` has the totals)",
+        "- *centre*: the design at the centre of the box (normalised 0), one deterministic "
+        "evaluation, as a reference line under the optimisers (not ranked; random search at "
+        "the same budget is one of the optimisers)",
         "",
-        table,
+        table + _centre_row(centre, target, symbol),
         "![convergence](convergence.png)",
         "",
     ]
@@ -783,6 +815,7 @@ def _problem_section(
         "best_known": best_known,
         "target": target,
         "random_median": easy,
+        "centre": centre,
     }
 
 
@@ -900,6 +933,8 @@ def _write_suite_reports(settings: SuiteSettings, records: list[dict[str, Any]])
                     "target_value": "" if s["target"] is None else s["target"],
                     "best_known_value": "" if s["best_known"] is None else s["best_known"],
                     "random_median": s["random_median"],
+                    "centre_value": s["centre"]["value"],
+                    "centre_feasible": int(s["centre"]["feasible"]),
                 },
                 s["rows"],
             )
@@ -932,6 +967,7 @@ def _suite_markdown(
         leader = s["rows"][0]
         stored = s["stored_best_known"]
         best = "—" if stored is None else f"{stored:.2f} {problem.unit}"
+        centre = s["centre"]
         rows.append(
             (
                 f"[`{p}`]({_folder_name(p)}/results.md)",
@@ -939,14 +975,25 @@ def _suite_markdown(
                 s["budget"],
                 best,
                 f"{s['random_median']:.0f} {problem.unit}",
+                f"{centre['value']:.2f} {problem.unit}"
+                + ("" if centre["feasible"] else " (infeasible)"),
                 f"{leader.optimizer} ({leader.median_value:.2f} {problem.unit})",
                 PROBLEM_NOTES.get(p, problem.description),
             )
         )
     problems_table = simple_markdown_table(
-        ("problem", "dim", "budget", "best known", "random median", "best median", "rewards"),
+        (
+            "problem",
+            "dim",
+            "budget",
+            "best known",
+            "random median",
+            "centre",
+            "best median",
+            "rewards",
+        ),
         rows,
-        right=(False, True, True, True, True, False, False),
+        right=(False, True, True, True, True, True, False, False),
     )
     excluded = "".join(
         f"- `{p}` is not in the ECDFs and the data profile: {why}.\n" for p, why in left_out.items()
@@ -985,7 +1032,8 @@ def _suite_markdown(
         "## Problems",
         "",
         "Each problem's table (median [IQR], best, share reaching the target, evaluations to "
-        "target, rank-sum p, share of runs with a feasible design) is behind its link.",
+        "target, rank-sum p, share of runs with a feasible design) is behind its link; "
+        "*centre* is the box centre's value (one evaluation, a reference, not ranked).",
         "",
         problems_table,
     ]

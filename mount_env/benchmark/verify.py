@@ -412,7 +412,7 @@ def check_tolerance(
                     a, b = committed[key][name], rerun[key].get(name)
                     label = f"{key[1]}: runs" if name == "runs" else name
                     checks.append(Check(table, label, _fmt(a), _fmt(b), _same(a, b)))
-        for name in ("target_value", "best_known_value", "random_median"):
+        for name in ("target_value", "best_known_value", "random_median", "centre_value"):
             a, b = first_a.get(name), first_b.get(name)
             if a is None and b is None:
                 continue
