@@ -210,7 +210,7 @@ def test_amortized_retrains_when_the_training_settings_change(tmp_path: Path) ->
     np.testing.assert_array_equal(A.predict(first, obs), A.predict(again, obs))
 
 
-def _sb3_untrained(algorithm: str, settings: Any) -> Any:
+def _sb3_untrained(algorithm: str, settings: Any, env_id: str = A.ENV_ID) -> Any:
     """The model training starts from, built here straight from SB3 (not through the module's
     builder): the settings' vector environment, seed and options."""
     from stable_baselines3 import PPO, SAC
@@ -223,7 +223,7 @@ def _sb3_untrained(algorithm: str, settings: Any) -> Any:
     if algorithm == "sac":
         options["buffer_size"] = settings.train_steps["sac"]
         options["learning_starts"] = min(options["learning_starts"], settings.train_steps["sac"])
-    venv = make_vec_env(A.ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs)
+    venv = make_vec_env(env_id, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs)
     cls = {"ppo": PPO, "sac": SAC}[algorithm]
     return cls(
         "MlpPolicy",
@@ -279,8 +279,10 @@ def test_amortized_one_evaluation_baselines(tmp_path: Path) -> None:
             action, _ = model.predict(obs, deterministic=True)
             env.reset(seed=row["engine_seed"])
             _, reward, *_, info = env.step(action)
-            assert _close(info["value"], one[f"{algorithm} untrained"]["value"])
-            assert _close(-reward, one[f"{algorithm} untrained"]["penalized"])
+            # float32 networks on another thread count: an action's last bits may differ
+            cell = one[f"{algorithm} untrained"]
+            assert math.isclose(info["value"], cell["value"], rel_tol=A.POLICY_RTOL)
+            assert math.isclose(-reward, cell["penalized"], rel_tol=A.POLICY_RTOL)
         if one["nominal design"]["feasible"]:  # it counts for the best known
             assert row["best_known"] <= one["nominal design"]["value"]
     summary = saved["one_evaluation"]
@@ -403,6 +405,73 @@ def test_refinement_end_to_end(tmp_path: Path) -> None:
     assert (out / "runs.jsonl").read_bytes() == store_before
     assert policy.stat().st_mtime_ns == zip_mtime
     assert (out / "results.json").read_text() == json_before
+
+
+def test_refinement_baselines_at_the_policy_s_budget(tmp_path: Path) -> None:
+    """The centre and the nominal design are the problem's evaluations of the normalised 0 and
+    of its best-known design; the untrained policy's episode is a freshly built SB3 model's K
+    steps in the environment; --verify re-runs it; --rerender of a result without them gives the
+    same numbers, and no other number changes."""
+    settings = R.RefinementSettings(out=tmp_path / "ref", **TINY_REFINEMENT)
+    _run_quiet(R.run, settings)
+    out = settings.out
+    saved = json.loads((out / "results.json").read_text())
+    problem = problems.get(settings.problem)
+    centre = problem.evaluate(problem.space.to_physical(np.zeros((1, problem.dim))))
+    nominal = problem.evaluate(np.asarray(problem.best_known.design)[None, :])
+    model = _sb3_untrained("ppo", settings, R.ENV_ID)
+    env = gym.make(R.ENV_ID, **settings.env_kwargs)
+    for row in saved["starts"]:
+        assert _close(row["references"]["centre"]["value"], float(centre.value[0]))
+        assert row["references"]["centre"]["feasible"] == bool(centre.feasible[0])
+        assert _close(row["references"]["nominal design"]["value"], float(nominal.value[0]))
+        obs, _ = env.reset(seed=row["start_seed"])
+        for _ in range(settings.steps):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, _, _, info = env.step(action)
+        # float32 networks on another thread count: the last bits of an action may differ
+        cell = row["untrained"]["ppo"]["final"]
+        assert math.isclose(info["value"], cell["value"], rel_tol=R.POLICY_RTOL)
+    _check_cells(saved, "starts", "start_seed")
+    stats = {
+        "start": saved["start"],
+        **saved["references"],
+        "ppo untrained": saved["untrained"]["ppo"],
+    }
+    best = saved["best_reference"]
+    assert all(
+        A.rank_key(stats[best]["median_run"]) <= A.rank_key(s["median_run"]) for s in stats.values()
+    )
+    assert f"Best of them: {best}" in (out / "results.md").read_text()
+    agrees, text = R.verify(out)
+    assert agrees and text.count("ppo untrained final") == len(saved["starts"]), text
+
+    old = json.loads(json.dumps(saved))
+    for key in ("references", "untrained", "best_reference", "policies_beat_best_reference"):
+        del old[key]
+    for row in old["starts"]:
+        del row["references"], row["untrained"]
+    old["designs"] = old["designs"][
+        : min(c["design_index"] for r in saved["starts"] for c in r["references"].values())
+    ]
+    (out / "results.json").write_text(json.dumps(old))
+    (out / "runs.jsonl").unlink()  # no baseline may run: there is no store
+    R.rerender(out)
+    again = json.loads((out / "results.json").read_text())
+    assert not (out / "runs.jsonl").exists()
+    for key in (
+        "references",
+        "untrained",
+        "best_reference",
+        "summary",
+        "curves",
+        "start",
+        "starts",
+    ):
+        assert again[key] == saved[key], key
+    assert again["designs"] == saved["designs"]
+    with pytest.raises(ValueError, match="already"):
+        R.rerender(out)
 
 
 def test_cmaes_starts_at_the_start_design() -> None:

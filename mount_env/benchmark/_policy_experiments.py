@@ -621,6 +621,18 @@ def _plot(
     _save(figure, path)
 
 
+def from_finite_json(value: Any) -> Any:
+    """The inverse of :func:`_finite_json` on what ``results.json`` holds: "inf"/"-inf" back to
+    floats (for re-rendering a committed result)."""
+    if value in ("inf", "-inf"):
+        return float(value)
+    if isinstance(value, Mapping):
+        return {k: from_finite_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [from_finite_json(v) for v in value]
+    return value
+
+
 def _finite_json(value: Any) -> Any:
     """JSON without NaN/∞: ∞ becomes the string "inf" (a break-even never reached)."""
     if isinstance(value, float):

@@ -1123,13 +1123,13 @@ def rerender(folder: Path, command: str | None = None) -> str:
     write its report again; the report's text."""
     import json
 
-    from ._policy_experiments import rerendered_provenance
+    from ._policy_experiments import from_finite_json, rerendered_provenance
 
     folder = Path(folder)
     path = folder / "results.json"
     if not path.is_file():
         raise ValueError(f"--out {folder}: no results.json to re-render")
-    results = json.loads(path.read_text(encoding="utf-8"))
+    results = from_finite_json(json.loads(path.read_text(encoding="utf-8")))
     if "one_evaluation" in results:
         raise ValueError(f"--out {folder}: results.json has its one-evaluation baselines already")
     settings = _settings_of(folder, results)

@@ -71,6 +71,7 @@ from ._policy_experiments import (
     parse_mapping,
     policy_path,
     predict,
+    predict_model,
     quantile,
     rank_key,
     run_fields,
@@ -78,6 +79,7 @@ from ._policy_experiments import (
     settings_from_flags,
     training_identity,
     training_time_text,
+    untrained_model,
     value_cell,
     verify_main,
     write_results,
@@ -231,15 +233,20 @@ def start_of(settings: RefinementSettings, seed: int, env: Any = None) -> Start:
 
 
 def rollout(
-    settings: RefinementSettings, policy: TrainedPolicy, seed: int, env: Any
+    settings: RefinementSettings, policy: TrainedPolicy | Any, seed: int, env: Any
 ) -> dict[str, Any]:
-    """K deterministic steps of the policy from the start of ``seed``: the final and the best
-    visited design (start included), each re-evaluated on the problem."""
+    """K deterministic steps of the policy (a :class:`TrainedPolicy` or an SB3 model) from the
+    start of ``seed``: the final and the best visited design (start included), each re-evaluated
+    on the problem."""
     problem = env.unwrapped.problem
     obs, info = env.reset(seed=int(seed))
     visited = [evaluate_design(problem, np.asarray(info["design"], dtype=float))]
     for _ in range(settings.steps):
-        obs, _, _, _, info = env.step(predict(policy, obs).astype(np.float32))
+        if isinstance(policy, TrainedPolicy):
+            action = predict(policy, obs)
+        else:
+            action = predict_model(policy, obs)
+        obs, _, _, _, info = env.step(action.astype(np.float32))
         visited.append(evaluate_design(problem, np.asarray(info["design"], dtype=float)))
     return {"final": visited[-1], "best_visited": min(visited, key=rank_key)}
 
@@ -485,7 +492,7 @@ def analyse(
             }
         summary[name] = entry
     start_stats = _stats([row["start"] for row in rows])
-    return {
+    results = {
         "experiment": "refinement",
         "settings": settings.to_dict(),
         "mount_env": _version(),
@@ -497,6 +504,113 @@ def analyse(
         "starts": rows,
         "designs": designs,
     }
+    add_references(settings, problem, results, untrained_policies(settings))
+    return results
+
+
+REFERENCES = ("centre", "nominal design")
+"""The one-evaluation designs every start is compared with: the box centre and the problem's
+best-known design (which a refinement of any start is measured against)."""
+
+
+def untrained_policies(settings: RefinementSettings) -> dict[str, Any]:
+    """Every algorithm's SB3 model as training builds it, not trained
+    (:func:`~._policy_experiments.untrained_model`)."""
+    from ..sb3 import make_vec_env
+
+    def make_venv() -> Any:
+        return make_vec_env(
+            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
+        )
+
+    return {
+        name: untrained_model(
+            name,
+            make_venv,
+            settings.train_seed,
+            settings.algorithm_options[name],
+            settings.train_steps[name],
+            settings.reward,
+        )
+        for name in settings.algorithms
+    }
+
+
+def add_references(
+    settings: RefinementSettings,
+    problem: Problem,
+    results: dict[str, Any],
+    untrained: Mapping[str, Any],
+) -> None:
+    """The baselines at the policy's budget, into ``results`` (its rows, designs and
+    summaries): the centre and the nominal design (one evaluation each, the same for every
+    start) and each untrained policy's episode from each start; which of them (the start
+    included) is best, and whether each policy's final design beats it (median runs)."""
+    designs = results["designs"]
+    fixed = {
+        "centre": evaluate_design(problem, problem.space.to_physical(np.zeros((1, problem.dim)))[0])
+    }
+    if problem.best_known is not None:
+        fixed["nominal design"] = evaluate_design(problem, np.asarray(problem.best_known.design))
+    env = _make_env(settings)
+    try:
+        for row in results["starts"]:
+            seed = row["start_seed"]
+            row["references"] = {n: _cell(e, designs, seed) for n, e in fixed.items()}
+            row["untrained"] = {}
+            for name, model in untrained.items():
+                outcome = rollout(settings, model, seed, env)
+                row["untrained"][name] = {
+                    "final": _cell(outcome["final"], designs, seed),
+                    "best_visited": _cell(outcome["best_visited"], designs, seed),
+                }
+    finally:
+        env.close()
+    rows = results["starts"]
+    results["references"] = {n: _stats([r["references"][n] for r in rows]) for n in fixed}
+    results["untrained"] = {
+        name: {
+            **_stats([r["untrained"][name]["final"] for r in rows]),
+            "best_visited": _stats([r["untrained"][name]["best_visited"] for r in rows]),
+        }
+        for name in untrained
+    }
+    candidates = {"start": results["start"], **results["references"]}
+    candidates.update({f"{n} untrained": s for n, s in results["untrained"].items()})
+    best = min(candidates, key=lambda n: rank_key(candidates[n]["median_run"]))
+    results["best_reference"] = best
+    results["policies_beat_best_reference"] = {
+        name: rank_key(s["median_run"]) < rank_key(candidates[best]["median_run"])
+        for name, s in results["summary"].items()
+    }
+
+
+def _reference_lines(settings: RefinementSettings, results: Mapping[str, Any]) -> list[str]:
+    """The table of the baselines at the policy's budget and the verdict line."""
+    if "references" not in results:
+        return []
+    headers = ["baseline", "evaluations", "design (median)", "best visited (median)"]
+    rows = [["start (free)", "0", _median_text(results["start"]), "—"]]
+    rows += [[n, "1", _median_text(s), "—"] for n, s in results["references"].items()]
+    rows += [
+        [f"{n} untrained", str(settings.steps), _median_text(s), _median_text(s["best_visited"])]
+        for n, s in results["untrained"].items()
+    ]
+    best = results["best_reference"]
+    stats = {"start": results["start"], **results["references"]}
+    stats.update({f"{n} untrained": s for n, s in results["untrained"].items()})
+    verdicts = [
+        f"{n} {'better' if beats else 'worse'} than it (final design "
+        f"{_median_text(results['summary'][n])})"
+        for n, beats in results["policies_beat_best_reference"].items()
+    ]
+    return [
+        f"### Baselines at the policy's budget (at most K = {settings.steps} evaluations)",
+        "",
+        simple_markdown_table(headers, rows),
+        f"Best of them: {best} ({_median_text(stats[best])}); " + ", ".join(verdicts) + ".",
+        "",
+    ]
 
 
 def _median_text(stats: Mapping[str, Any]) -> str:
@@ -505,7 +619,11 @@ def _median_text(stats: Mapping[str, Any]) -> str:
     return f"{head} [#{run['design_index']}] (feasible {100 * stats['feasible_share']:.0f} %)"
 
 
-def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> str:
+def write_report(
+    settings: RefinementSettings,
+    results: Mapping[str, Any],
+    prov: tuple[Mapping[str, Any], str] | None = None,
+) -> str:
     """``results.md``, ``results.json`` and ``value_vs_budget.png`` in ``settings.out``."""
     out = settings.out
     largest = settings.budgets[-1]
@@ -550,7 +668,9 @@ def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> st
             row.append(amortisation_text(be["amortisation"], upper, "starts"))
         row += [str(s["training_evaluations"]), training_time_text(s)]
         rows.append(row)
-    lines += [simple_markdown_table(headers, rows), "## Baselines (median over starts)", ""]
+    lines += [simple_markdown_table(headers, rows)]
+    lines += _reference_lines(settings, results)
+    lines += ["## Baselines (median over starts)", ""]
     headers = ["budget"] + [f"{b} median penalised [IQR] (feasible)" for b in results["curves"]]
     rows = []
     for k, budget in enumerate(settings.budgets):
@@ -566,16 +686,19 @@ def write_report(settings: RefinementSettings, results: Mapping[str, Any]) -> st
     names = list(results["summary"])
     headers = ["start seed", "start"] + [f"{n} final" for n in names]
     headers += [f"{n} best visited" for n in names]
+    untrained = list(results.get("untrained", {}))
+    headers += [f"{n} untrained final" for n in untrained]
     rows = []
     for row in results["starts"]:
         cells = [str(row["start_seed"]), value_cell(row["start"])]
         cells += [value_cell(row["policies"][n]["final"]) for n in names]
         cells += [value_cell(row["policies"][n]["best_visited"]) for n in names]
+        cells += [value_cell(row["untrained"][n]["final"]) for n in untrained]
         rows.append(cells)
     lines.append(simple_markdown_table(headers, rows))
     lines += baseline_tables(settings, results["starts"], "start_seed", "start seed")
     text = "\n".join(lines)
-    write_results(out, text, results)
+    write_results(out, text, results, prov)
     lines_ = {f"{n} policy (final)": s["median_penalized"] for n, s in results["summary"].items()}
     lines_["start designs"] = results["start"]["median_penalized"]
     _plot(
@@ -709,6 +832,59 @@ bits may differ between CPUs and torch builds, over K steps; 1e-4 of the value i
 gaps the tables report."""
 
 
+def _settings_of(folder: Path, results: Mapping[str, Any]) -> RefinementSettings:
+    """The settings of a committed ``results.json`` (what decides its starts and its policy)."""
+    stored = results["settings"]
+    steps = int(stored["steps"])
+    return RefinementSettings(
+        problem=stored["problem"],
+        steps=steps,
+        max_step=float(stored["max_step"]),
+        algorithms=tuple(stored["algorithms"]),
+        train_steps=stored["train_steps"],
+        algorithm_options=stored["algorithm_options"],
+        n_envs=stored["n_envs"],
+        train_seed=stored["train_seed"],
+        test_seeds=tuple(stored["test_seeds"]),
+        budget_multiples=tuple(int(b) // steps for b in stored["budgets"]),
+        baselines=tuple(stored["baselines"]),
+        baseline_seeds=tuple(stored["baseline_seeds"]),
+        cmaes_sigma0=float(stored["cmaes_sigma0"]),
+        reward=stored["reward"],
+        out=folder,
+        progress=False,
+    )
+
+
+RERENDERED = (
+    "baselines at the policy's budget (centre, nominal design, untrained policy's episodes) added "
+    "from results.json; no training, no baseline run, no other number changed"
+)
+
+
+def rerender(folder: Path, command: str | None = None) -> str:
+    """Add the baselines at the policy's budget to a committed result made before they existed,
+    from its ``results.json`` (the runs' store is not committed), and write its report again."""
+    import json
+
+    from .. import problems as registry
+    from ._policy_experiments import from_finite_json, rerendered_provenance
+
+    folder = Path(folder)
+    path = folder / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--out {folder}: no results.json to re-render")
+    results = from_finite_json(json.loads(path.read_text(encoding="utf-8")))
+    if "references" in results:
+        raise ValueError(f"--out {folder}: results.json has its policy-budget baselines already")
+    settings = _settings_of(folder, results)
+    command = command or f"python experiments/refinement.py --rerender --out {folder}"
+    prov = rerendered_provenance(folder, results.pop("provenance", {}), command, RERENDERED)
+    problem = registry.get(settings.problem)
+    add_references(settings, problem, results, untrained_policies(settings))
+    return write_report(settings, results, prov)
+
+
 def verify(folder: Path) -> tuple[bool, str]:
     """Re-evaluate a committed refinement result: no training, no baseline run.
 
@@ -727,14 +903,7 @@ def verify(folder: Path) -> tuple[bool, str]:
         raise ValueError(f"--out {folder}: no results.json to verify")
     results = json.loads(path.read_text(encoding="utf-8"))
     stored = results["settings"]
-    settings = RefinementSettings(
-        problem=stored["problem"],
-        steps=int(stored["steps"]),
-        max_step=float(stored["max_step"]),
-        test_seeds=tuple(stored["test_seeds"]),
-        out=Path(folder),
-        progress=False,
-    )
+    settings = _settings_of(Path(folder), results)
     problem = registry.get(settings.problem)
     checks: list[Check] = []
     worst, flipped = 0.0, 0
@@ -779,6 +948,25 @@ def verify(folder: Path) -> tuple[bool, str]:
                             ok,
                         )
                     )
+        if any("untrained" in row for row in results["starts"]):
+            for algorithm, model in untrained_policies(settings).items():
+                for row in results["starts"]:
+                    cell = row["untrained"].get(algorithm, {}).get("final")
+                    if cell is None:
+                        continue
+                    again = rollout(settings, model, row["start_seed"], env)["final"]
+                    ok = math.isclose(again["value"], cell["value"], rel_tol=POLICY_RTOL) and (
+                        again["feasible"] == cell["feasible"]
+                    )
+                    checks.append(
+                        Check(
+                            f"start {row['start_seed']}",
+                            f"{algorithm} untrained final: value within {POLICY_RTOL:g} relative",
+                            f"{cell['value']!r}{'' if cell['feasible'] else ' (infeasible)'}",
+                            f"{again['value']!r}{'' if again['feasible'] else ' (infeasible)'}",
+                            ok,
+                        )
+                    )
     finally:
         env.close()
     text = render(
@@ -787,8 +975,9 @@ def verify(folder: Path) -> tuple[bool, str]:
         rerun=None,
         preamble=[
             "No training and no baseline run: each stored design re-evaluated (values within "
-            f"{BEST_KNOWN_RTOL:g} relative, feasibility equal), and each committed policy's "
-            f"rollout re-run from each start (values within {POLICY_RTOL:g} relative)."
+            f"{BEST_KNOWN_RTOL:g} relative, feasibility equal), and each committed (and "
+            f"untrained) policy's rollout re-run from each start (values within {POLICY_RTOL:g} "
+            "relative)."
         ],
     )
     return all(c.ok for c in checks), text
@@ -798,6 +987,10 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if "--verify" in args:
         return verify_main(args, RefinementSettings().out, verify)
+    if "--rerender" in args:
+        return verify_main(
+            args, RefinementSettings().out, lambda f: (True, rerender(f) + "\n"), "--rerender"
+        )
     return script_main(
         parse_args, run, lambda results: results["table"] + "\n", argv, "experiments/refinement.py"
     )
