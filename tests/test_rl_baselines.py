@@ -179,3 +179,18 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
     assert {p: p.stat().st_mtime_ns for p in (out / "policies").iterdir()} == policies
     assert json.loads((out / "results.json").read_text())["splits"] == results["splits"]
     capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--n-test", "0"], "--n-test"),
+        (["--train-seeds", "1,1"], "--train-seeds"),
+        (["--train-steps", "ppo=x"], "--train-steps"),
+        (["--reference-seeds", "a"], "--reference-seeds"),
+    ],
+)
+def test_a_bad_flag_exits_2_naming_the_flag(argv, flag, capsys):
+    assert rb.main([*argv, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and flag in err and "Traceback" not in err

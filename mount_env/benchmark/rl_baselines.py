@@ -47,6 +47,7 @@ import ast
 import dataclasses
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -1095,7 +1096,11 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
         "and state them against the centre, the nominal design, random search and the untrained "
         "policy, on in- and out-of-distribution test engines.",
     )
-    parser.add_argument("--algorithms", default=",".join(default.algorithms), help="ppo, sac")
+    parser.add_argument(
+        "--algorithms",
+        default=",".join(default.algorithms),
+        help="comma-separated SB3 algorithms to train with the shipped rl-zoo3 files (ppo, sac)",
+    )
     parser.add_argument(
         "--train-steps",
         default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
@@ -1107,16 +1112,49 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
         default=default.physics_evaluations,
         help="simulator calls of the physics-gradient network (0: none)",
     )
-    parser.add_argument("--train-seeds", default=",".join(map(str, default.train_seeds)))
+    parser.add_argument(
+        "--train-seeds",
+        default=",".join(map(str, default.train_seeds)),
+        help="comma-separated training seeds, one policy per algorithm and seed",
+    )
     parser.add_argument("--n-test", type=int, default=default.n_test, help="engines per test split")
-    parser.add_argument("--n-validation", type=int, default=default.n_validation)
-    parser.add_argument("--curve-points", type=int, default=default.curve_points)
-    parser.add_argument("--reference-budget", type=int, default=default.reference_budget)
-    parser.add_argument("--reference-seeds", default=",".join(map(str, default.reference_seeds)))
-    parser.add_argument("--polish-rounds", type=int, default=default.polish_rounds)
-    parser.add_argument("--out", default=None, help=f"output folder (default {default.out})")
+    parser.add_argument(
+        "--n-validation",
+        type=int,
+        default=default.n_validation,
+        help="validation engines (training ranges) that score the learning curves",
+    )
+    parser.add_argument(
+        "--curve-points",
+        type=int,
+        default=default.curve_points,
+        help="learning-curve points per training (besides the untrained start)",
+    )
+    parser.add_argument(
+        "--reference-budget",
+        type=int,
+        default=default.reference_budget,
+        help="evaluations of each per-engine CMA-ES and random-search reference run",
+    )
+    parser.add_argument(
+        "--reference-seeds",
+        default=",".join(map(str, default.reference_seeds)),
+        help="comma-separated seeds of the reference runs",
+    )
+    parser.add_argument(
+        "--polish-rounds",
+        type=int,
+        default=default.polish_rounds,
+        help="trust-region rounds of each exact-gradient polish (0: none)",
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        help=f"output folder (default {default.out}, which git ignores; committed results "
+        "such as results/rl-baselines need --update)",
+    )
     add_update_flag(parser)
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     args = parser.parse_args(argv)
 
     def ints(text: str, flag: str) -> tuple[int, ...]:
@@ -1133,6 +1171,18 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
         except ValueError:
             raise ValueError(f"--train-steps entries must be name=integer, got {part!r}") from None
     out = resolve_out(args.out, default.out, args.update)
+    try:
+        return _settings_of_flags(args, steps, out, ints)
+    except ValueError as error:  # name the flag, not the field
+        text = str(error)
+        for f in dataclasses.fields(RLBaselineSettings):
+            text = re.sub(rf"^{f.name}\b", "--" + f.name.replace("_", "-"), text)
+        raise ValueError(text) from None
+
+
+def _settings_of_flags(
+    args: argparse.Namespace, steps: dict[str, int], out: Path, ints: Callable
+) -> RLBaselineSettings:
     return RLBaselineSettings(
         algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
         train_steps=steps,
