@@ -177,7 +177,12 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
     assert rb.main([*TINY, "--out", str(out)]) == 0
     assert (out / "runs.jsonl").read_text() == stored
     assert {p: p.stat().st_mtime_ns for p in (out / "policies").iterdir()} == policies
-    assert json.loads((out / "results.json").read_text())["splits"] == results["splits"]
+    again = json.loads((out / "results.json").read_text())
+    assert again["splits"] == results["splits"]
+    assert results["made"]["policies_trained"] == 4 and results["made"]["policies_read"] == 0
+    assert again["made"]["reference_records_computed"] == 0
+    assert again["made"]["policies_trained"] == 0 and again["made"]["policies_read"] == 4
+    assert again["made"]["reference_records_read"] == results["made"]["reference_records_computed"]
     capsys.readouterr()
 
 

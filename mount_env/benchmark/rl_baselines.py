@@ -359,7 +359,8 @@ def train_sb3(
         if meta.get("identity") == _jsonable(identity):
             with _quiet_torch():
                 model = cls.load(zip_path, device="cpu")
-            return {**meta, "actions": _test_actions(lambda o: _sb3_predict(model, o), tests)}
+            actions = _test_actions(lambda o: _sb3_predict(model, o), tests)
+            return {**meta, "actions": actions, "loaded": True}
     rest = json.loads(json.dumps(hyper))
     n_envs = int(rest.pop("n_envs"))
     rest.pop("n_timesteps", None)
@@ -419,7 +420,8 @@ def train_sb3(
     with atomic_output(zip_path) as tmp, _quiet_torch():
         model.save(tmp, exclude=["env"])
     atomic_write_text(meta_path, json.dumps(meta) + "\n")
-    return {**meta, "actions": _test_actions(lambda o: _sb3_predict(model, o), tests)}
+    actions = _test_actions(lambda o: _sb3_predict(model, o), tests)
+    return {**meta, "actions": actions, "loaded": False}
 
 
 def _test_actions(
@@ -459,7 +461,7 @@ def train_physics(
         meta = json.loads(meta_path.read_text("utf-8"))
         if meta.get("identity") == _jsonable(identity):
             trained = physics_policy.load(stem.with_name(stem.name + "-net"))
-            return {**meta, "actions": _test_actions(trained.predict, tests)}
+            return {**meta, "actions": _test_actions(trained.predict, tests), "loaded": True}
     _say(settings, f"train physics seed {seed}: {settings.physics_evaluations} evaluations …")
     curve: list[dict[str, float]] = []
     untrained: dict[str, Any] = {}
@@ -488,7 +490,7 @@ def train_physics(
         "untrained_actions": untrained,
     }
     atomic_write_text(meta_path, json.dumps(meta) + "\n")
-    return {**meta, "actions": _test_actions(trained.predict, tests)}
+    return {**meta, "actions": _test_actions(trained.predict, tests), "loaded": False}
 
 
 # --- references ----------------------------------------------------------------------------------
@@ -550,11 +552,14 @@ def references(
     nominal = nominal_design()
     held_all = [(split, h) for split, held in tests.items() for h in held]
 
+    computed: list[str] = []
+
     def kept(fields: dict[str, Any], label: str, work: Callable[[], dict[str, Any]]) -> Any:
         key = _record_key(fields)
         if key not in done:
             _say(settings, label)
             done[key] = {"key": key, **fields, **work()}
+            computed.append(key)
             store.append(done[key])
         out[key] = done[key]
         return done[key]
@@ -618,6 +623,7 @@ def references(
                 f"{where}: polish from {start} -> {record['value']:.4g} "
                 f"({'feasible' if record['feasible'] else 'infeasible'})",
             )
+    out["_computed"] = len(computed)  # type: ignore[assignment]
     return out
 
 
@@ -860,6 +866,18 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "polish of the best CMA-ES end and of the nominal design, and every design of this table",
         "- score q = reference / penalised value (1 = the reference); IQM over runs × engines, "
         "[95 % stratified bootstrap interval]; gap = value / reference − 1 (∞ if infeasible)",
+        "- this run: {reference_records_computed} reference runs and polishes computed, "
+        "{reference_records_read} read from `runs.jsonl`; {policies_trained} policies trained, "
+        "{policies_read} read from `policies/` (made with the same identity)".format(
+            **results.get("made", {})
+        )
+        if "made" in results
+        else "",
+        "- break-even per run: the median over the split's engines of the CMA-ES evaluations "
+        f"that match the run's design (the median of the {len(settings.reference_seeds)} CMA-ES "
+        "runs per engine), `—` for a "
+        "run with an infeasible design; amortisation is claimed only when every break-even of "
+        "every run is known",
         "- PPO and SAC: the shipped rl-zoo3 hyperparameters "
         f'(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}), `reward="log"`; '
         f"physics: a network trained through the physics gradient, {settings.physics_evaluations} "
@@ -1069,6 +1087,7 @@ def run(settings: RLBaselineSettings) -> dict[str, Any]:
             engines(TRAIN_RANGES, [VALIDATION_SEED_BASE + i for i in range(settings.n_validation)])
         )
         refs = references(settings, tests, store)
+        computed = refs.pop("_computed")
         policies: dict[str, dict[int, Mapping[str, Any]]] = {}
         for algorithm in settings.algorithms:
             policies[algorithm] = {
@@ -1080,6 +1099,13 @@ def run(settings: RLBaselineSettings) -> dict[str, Any]:
                 s: train_physics(settings, s, validation, tests) for s in settings.train_seeds
             }
         results = analyse(settings, tests, refs, policies)
+        trained = sum(not m["loaded"] for per in policies.values() for m in per.values())
+        results["made"] = {
+            "reference_records_computed": computed,
+            "reference_records_read": len(refs) - computed,
+            "policies_trained": trained,
+            "policies_read": sum(len(per) for per in policies.values()) - trained,
+        }
         results["table"] = write_report(settings, results)
         plot(settings, results)
         write_results(settings.out, results["table"], results)
