@@ -183,7 +183,14 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
     assert again["made"]["reference_records_computed"] == 0
     assert again["made"]["policies_trained"] == 0 and again["made"]["policies_read"] == 4
     assert again["made"]["reference_records_read"] == results["made"]["reference_records_computed"]
-    capsys.readouterr()
+    # --verify re-checks it without training or searching, and catches a changed value
+    assert rb.main(["--verify", "--out", str(out)]) == 0
+    assert "checks agree" in capsys.readouterr().out
+    data = json.loads((out / "results.json").read_text())
+    data["splits"]["id"]["rows"]["nominal design"]["entries"][0][0]["value"] *= 1.001
+    (out / "results.json").write_text(json.dumps(data))
+    assert rb.main(["--verify", "--out", str(out)]) == 1
+    assert "id nominal design run 0" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -61,6 +61,7 @@ import numpy as np
 from mount_env._help import HelpFormatter
 
 from ..envs import EngineRanges
+from . import provenance
 from ._policy_experiments import (
     _hash,
     _jsonable,
@@ -325,8 +326,10 @@ def train_sb3(
     settings: RLBaselineSettings,
     algorithm: str,
     seed: int,
-    validation: _Validation,
+    validation: _Validation | None,
     tests: Mapping[str, Sequence[Any]],
+    *,
+    load_only: bool = False,
 ) -> dict[str, Any]:
     """Train (or load) one SB3 policy with the zoo's hyperparameters; its learning curve on the
     validation engines, its test actions and its untrained network's test actions."""
@@ -361,6 +364,8 @@ def train_sb3(
                 model = cls.load(zip_path, device="cpu")
             actions = _test_actions(lambda o: _sb3_predict(model, o), tests)
             return {**meta, "actions": actions, "loaded": True}
+    if load_only or validation is None:
+        raise ValueError(f"no saved {algorithm} policy of seed {seed} trained on these settings")
     rest = json.loads(json.dumps(hyper))
     n_envs = int(rest.pop("n_envs"))
     rest.pop("n_timesteps", None)
@@ -436,8 +441,10 @@ def _test_actions(
 def train_physics(
     settings: RLBaselineSettings,
     seed: int,
-    validation: _Validation,
+    validation: _Validation | None,
     tests: Mapping[str, Sequence[Any]],
+    *,
+    load_only: bool = False,
 ) -> dict[str, Any]:
     """Train (or load) the physics-gradient network (:mod:`.physics_policy`) at
     ``settings.physics_evaluations`` simulator calls; the same outputs as :func:`train_sb3`."""
@@ -462,6 +469,8 @@ def train_physics(
         if meta.get("identity") == _jsonable(identity):
             trained = physics_policy.load(stem.with_name(stem.name + "-net"))
             return {**meta, "actions": _test_actions(trained.predict, tests), "loaded": True}
+    if load_only or validation is None:
+        raise ValueError(f"no saved physics policy of seed {seed} trained on these settings")
     _say(settings, f"train physics seed {seed}: {settings.physics_evaluations} evaluations …")
     curve: list[dict[str, float]] = []
     untrained: dict[str, Any] = {}
@@ -1181,6 +1190,13 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     )
     add_update_flag(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="no training and no search: re-evaluate every design of OUT/results.json, "
+        "re-predict the committed networks' designs and recompute the references and IQMs; "
+        "exit 0 when all agree, 1 with the differences listed. Takes only --out",
+    )
     args = parser.parse_args(argv)
 
     def ints(text: str, flag: str) -> tuple[int, ...]:
@@ -1225,7 +1241,149 @@ def _settings_of_flags(
     )
 
 
+# --- --verify -----------------------------------------------------------------------------------
+
+
+VALUE_RTOL = 1e-9
+"""A stored design re-evaluates to its value within this (the model is deterministic; the
+tolerance covers another CPU's last bits)."""
+POLICY_RTOL = 1e-4
+"""A committed network's design re-predicted here evaluates to the stored value within this:
+float32 networks may differ in their last bits across CPUs and BLAS builds."""
+
+
+def _settings_from(folder: Path, stored: Mapping[str, Any]) -> RLBaselineSettings:
+    names = {f.name for f in dataclasses.fields(RLBaselineSettings)} - {"out", "progress"}
+    fields = {k: v for k, v in stored.items() if k in names}
+    for key in ("algorithms", "train_seeds", "reference_seeds"):
+        fields[key] = tuple(fields[key])
+    settings = RLBaselineSettings(**fields, out=folder, progress=False)
+    if settings.identity() != {k: stored.get(k) for k in settings.identity()}:
+        raise ValueError(
+            f"{folder}/results.json was made with other ranges, problem or version than this "
+            "code's; verify it with the code of its commit"
+        )
+    return settings
+
+
+def _inf(value: Any) -> float:
+    return math.inf if value == "inf" else float(value)
+
+
+def verify(folder: Path) -> tuple[bool, str]:
+    """Re-check a committed result without training or searching: every stored design
+    re-evaluates to its value (:data:`VALUE_RTOL`) and feasibility; every trained network of
+    ``policies/`` re-predicts designs that evaluate to the stored ones (:data:`POLICY_RTOL`);
+    each engine's reference is the best feasible value among the table's designs and the stored
+    polishes; and the scores, IQMs and intervals follow from the stored values."""
+    path = Path(folder) / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--verify: no results.json in {folder}")
+    data = json.loads(path.read_text("utf-8"))
+    settings = _settings_from(Path(folder), data["settings"])
+    tests = {
+        split: engines(ranges, [base + i for i in range(settings.n_test)])
+        for split, (ranges, base) in SPLITS.items()
+    }
+    store = RunStore(Path(folder) / "runs.jsonl", validate=_check_record)
+    polishes = [r for r in store.load().values() if r["kind"] == "polish"]
+    problems: list[str] = []
+    checks = 0
+    # the bootstrap resamples with a fixed seed: the same bits on the versions that made it; on
+    # others (numpy's generator or SciPy's bootstrap changed) its Monte-Carlo error, about 0.005
+    # at 2000 resamples of these scores, is what the interval may move by
+    same = data.get("provenance", {}).get("versions") == provenance.package_versions()
+    ci_atol = 0.0 if same else 0.02
+
+    def check(ok: bool, what: str) -> None:
+        nonlocal checks
+        checks += 1
+        if not ok:
+            problems.append(what)
+
+    for split, d in data["splits"].items():
+        held = tests[split]
+        check([h.seed for h in held] == d["engines"], f"{split}: the engines' seeds")
+        for label, row in d["rows"].items():
+            for i, run in enumerate(row["entries"]):
+                for h, entry in zip(held, run, strict=True):
+                    again = evaluate_design(h.problem, np.asarray(entry["design"]))
+                    check(
+                        again["feasible"] == entry["feasible"]
+                        and math.isclose(again["value"], entry["value"], rel_tol=VALUE_RTOL),
+                        f"{split} {label} run {i} engine {h.seed}: stored {entry['value']!r}, "
+                        f"re-evaluated {again['value']!r}",
+                    )
+            scores = np.array(
+                [
+                    [ref / e["penalized"] for ref, e in zip(d["reference"], run, strict=True)]
+                    for run in row["entries"]
+                ]
+            )
+            iqm, low, high = iqm_interval(scores)
+            check(
+                math.isclose(iqm, row["iqm"], rel_tol=1e-9)
+                and np.allclose([low, high], row["ci"], rtol=1e-9, atol=ci_atol),
+                f"{split} {label}: IQM {row['iqm']!r} and interval {row['ci']!r} from the stored "
+                f"values (recomputed {iqm!r}, [{low!r}, {high!r}])",
+            )
+        for j, h in enumerate(held):
+            found = [
+                run[j]["value"]
+                for row in d["rows"].values()
+                for run in row["entries"]
+                if run[j]["feasible"]
+            ]
+            found += [
+                p["value"]
+                for p in polishes
+                if p["split"] == split and p["engine"] == h.seed and p["feasible"]
+            ]
+            check(
+                bool(found) and math.isclose(min(found), d["reference"][j], rel_tol=VALUE_RTOL),
+                f"{split} engine {h.seed}: the reference is the best feasible value found",
+            )
+    for name in data["policies"]:
+        for seed in settings.train_seeds:
+            if name == "physics":
+                meta = train_physics(settings, seed, None, tests, load_only=True)
+            else:
+                meta = train_sb3(settings, name, seed, None, tests, load_only=True)
+            index = list(settings.train_seeds).index(seed)
+            for split, d in data["splits"].items():
+                stored = d["rows"][name]["entries"][index]
+                for h, action, entry in zip(
+                    tests[split], meta["actions"][split], stored, strict=True
+                ):
+                    again = evaluate_design(h.problem, h.design_of(np.asarray(action)))
+                    check(
+                        again["feasible"] == entry["feasible"]
+                        and math.isclose(
+                            again["penalized"], entry["penalized"], rel_tol=POLICY_RTOL
+                        ),
+                        f"{split} {name} seed {seed} engine {h.seed}: stored "
+                        f"{entry['penalized']!r}, re-predicted {again['penalized']!r}",
+                    )
+    lines = [f"# Verification of {folder}", ""]
+    if problems:
+        lines += [f"{len(problems)} of {checks} checks differ:", ""]
+        lines += [f"- {p}" for p in problems]
+    else:
+        lines.append(
+            f"All {checks} checks agree: every stored design re-evaluates (to {VALUE_RTOL:g} "
+            f"relative), every committed network re-predicts its designs (to {POLICY_RTOL:g}), "
+            "the references and the IQMs follow from the stored values; nothing was trained or "
+            "searched."
+        )
+    return not problems, "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    from ._policy_experiments import verify_main
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--verify" in args:
+        return verify_main(args, DEFAULT_OUT, verify)
     return script_main(
         parse_args, run, lambda r: r["table"], argv, script="experiments/rl_baselines.py"
     )
