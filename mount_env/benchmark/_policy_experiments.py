@@ -513,6 +513,30 @@ def untrained_model(
     return model
 
 
+def untrained_models(settings: Any, env_id: str) -> dict[str, Any]:
+    """Every algorithm's SB3 model of an experiment's settings as training builds it (the
+    settings' vector environment of ``env_id``, seed and options), not trained
+    (:func:`untrained_model`)."""
+    from ..sb3 import make_vec_env
+
+    def make_venv() -> Any:
+        return make_vec_env(
+            env_id, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
+        )
+
+    return {
+        name: untrained_model(
+            name,
+            make_venv,
+            settings.train_seed,
+            settings.algorithm_options[name],
+            settings.train_steps[name],
+            settings.reward,
+        )
+        for name in settings.algorithms
+    }
+
+
 def predict_model(model: Any, observation: np.ndarray) -> np.ndarray:
     """An SB3 model's deterministic action for one observation (random states kept)."""
     with _quiet_torch():

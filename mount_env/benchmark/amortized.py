@@ -99,7 +99,7 @@ from ._policy_experiments import (
     train_or_load,
     training_identity,
     training_time_text,
-    untrained_model,
+    untrained_models,
     value_cell,
     verify_main,
     write_results,
@@ -517,24 +517,7 @@ def nominal_design(problem_name: str) -> np.ndarray | None:
 def untrained_policies(settings: AmortizedSettings) -> dict[str, Any]:
     """Every algorithm's SB3 model as training builds it (same vector environment, seed and
     options), not trained (:func:`~._policy_experiments.untrained_model`)."""
-    from ..sb3 import make_vec_env
-
-    def make_venv() -> Any:
-        return make_vec_env(
-            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
-        )
-
-    return {
-        name: untrained_model(
-            name,
-            make_venv,
-            settings.train_seed,
-            settings.algorithm_options[name],
-            settings.train_steps[name],
-            settings.reward,
-        )
-        for name in settings.algorithms
-    }
+    return untrained_models(settings, ENV_ID)
 
 
 def one_evaluation_entries(engine: HeldOut, untrained: Mapping[str, Any]) -> dict[str, Any]:

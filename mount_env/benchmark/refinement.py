@@ -79,7 +79,7 @@ from ._policy_experiments import (
     settings_from_flags,
     training_identity,
     training_time_text,
-    untrained_model,
+    untrained_models,
     value_cell,
     verify_main,
     write_results,
@@ -516,24 +516,7 @@ best-known design (which a refinement of any start is measured against)."""
 def untrained_policies(settings: RefinementSettings) -> dict[str, Any]:
     """Every algorithm's SB3 model as training builds it, not trained
     (:func:`~._policy_experiments.untrained_model`)."""
-    from ..sb3 import make_vec_env
-
-    def make_venv() -> Any:
-        return make_vec_env(
-            ENV_ID, settings.n_envs, seed=settings.train_seed, **settings.env_kwargs
-        )
-
-    return {
-        name: untrained_model(
-            name,
-            make_venv,
-            settings.train_seed,
-            settings.algorithm_options[name],
-            settings.train_steps[name],
-            settings.reward,
-        )
-        for name in settings.algorithms
-    }
+    return untrained_models(settings, ENV_ID)
 
 
 def add_references(
