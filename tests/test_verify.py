@@ -430,7 +430,8 @@ def test_refinement_verify_reruns_the_policy_and_catches_a_changed_design_value(
     assert code == 1, text
     [differ] = [line for line in text.splitlines() if line.endswith("| DIFFERS |")]
     assert "stored designs" in differ
-    assert text.count("| agrees |") == 2 * len(results["starts"])  # final and best visited
+    # per start: the trained policy's final and best visited designs, the untrained one's final
+    assert text.count("| agrees |") == 3 * len(results["starts"])
 
 
 # --- reproduce_paper.py --verify: paper.md line by line, or Table 4 and the repeated runs ------
