@@ -64,10 +64,14 @@ from ..envs import EngineRanges
 from . import provenance
 from ._policy_experiments import (
     _hash,
+    _is_int,
     _jsonable,
     _quiet_torch,
+    csv_names,
     evaluate_design,
     make_env,
+    parse_ints,
+    parse_mapping,
     rank_key,
     write_results,
 )
@@ -216,10 +220,6 @@ class RLBaselineSettings:
                 },
             }
         )
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 def _say(settings: RLBaselineSettings, text: str) -> None:
@@ -550,9 +550,9 @@ def reference_store(out: Path) -> Iterator[RunStore]:
 
 def references(
     settings: RLBaselineSettings, tests: Mapping[str, Sequence[Any]], store: RunStore
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], int]:
     """Every reference run and polish of every test engine, by key: from the store if there,
-    else run and appended (a crash loses nothing finished)."""
+    else run and appended (a crash loses nothing finished); and how many this call computed."""
     from ..problems.certify import polish
     from .amortized import run_baseline
 
@@ -632,8 +632,7 @@ def references(
                 f"{where}: polish from {start} -> {record['value']:.4g} "
                 f"({'feasible' if record['feasible'] else 'infeasible'})",
             )
-    out["_computed"] = len(computed)  # type: ignore[assignment]
-    return out
+    return out, len(computed)
 
 
 # --- statistics ----------------------------------------------------------------------------------
@@ -1095,8 +1094,7 @@ def run(settings: RLBaselineSettings) -> dict[str, Any]:
         validation = _Validation(
             engines(TRAIN_RANGES, [VALIDATION_SEED_BASE + i for i in range(settings.n_validation)])
         )
-        refs = references(settings, tests, store)
-        computed = refs.pop("_computed")
+        refs, computed = references(settings, tests, store)
         policies: dict[str, dict[int, Mapping[str, Any]]] = {}
         for algorithm in settings.algorithms:
             policies[algorithm] = {
@@ -1199,22 +1197,9 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     )
     args = parser.parse_args(argv)
 
-    def ints(text: str, flag: str) -> tuple[int, ...]:
-        try:
-            return tuple(int(t) for t in text.split(",") if t.strip())
-        except ValueError:
-            raise ValueError(f"{flag} must be comma-separated integers, got {text!r}") from None
-
-    steps: dict[str, int] = {}
-    for part in (p for p in args.train_steps.split(",") if p.strip()):
-        name, _, value = part.partition("=")
-        try:
-            steps[name.strip()] = int(value)
-        except ValueError:
-            raise ValueError(f"--train-steps entries must be name=integer, got {part!r}") from None
     out = resolve_out(args.out, default.out, args.update)
     try:
-        return _settings_of_flags(args, steps, out, ints)
+        return _settings_of_flags(args, out)
     except ValueError as error:  # name the flag, not the field
         text = str(error)
         for f in dataclasses.fields(RLBaselineSettings):
@@ -1222,19 +1207,17 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
         raise ValueError(text) from None
 
 
-def _settings_of_flags(
-    args: argparse.Namespace, steps: dict[str, int], out: Path, ints: Callable
-) -> RLBaselineSettings:
+def _settings_of_flags(args: argparse.Namespace, out: Path) -> RLBaselineSettings:
     return RLBaselineSettings(
-        algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
-        train_steps=steps,
+        algorithms=csv_names(args.algorithms),
+        train_steps=parse_mapping(args.train_steps, "--train-steps"),
         physics_evaluations=args.physics_evaluations,
-        train_seeds=ints(args.train_seeds, "--train-seeds"),
+        train_seeds=parse_ints(args.train_seeds, "--train-seeds"),
         n_test=args.n_test,
         n_validation=args.n_validation,
         curve_points=args.curve_points,
         reference_budget=args.reference_budget,
-        reference_seeds=ints(args.reference_seeds, "--reference-seeds"),
+        reference_seeds=parse_ints(args.reference_seeds, "--reference-seeds"),
         polish_rounds=args.polish_rounds,
         out=out,
         progress=not args.no_progress,
