@@ -972,6 +972,32 @@ def write_results(
     atomic_write_text(out / "results.json", json.dumps(_finite_json(stored), indent=1) + "\n")
 
 
+def rerender_inputs(
+    folder: Path,
+    *,
+    done_key: str,
+    what: str,
+    script: str,
+    command: str | None,
+    settings_of: Callable[[Path, Mapping[str, Any]], Any],
+    rerendered: str,
+) -> tuple[dict[str, Any], Any, tuple[dict[str, Any], str]]:
+    """What a ``--rerender`` of a committed result starts from: its results.json (ValueError if
+    it is missing, or already holds ``done_key``: its ``what``), the settings ``settings_of``
+    reads from it, and the new provenance (:func:`rerendered_provenance`; the command defaults
+    to ``python experiments/<script> --rerender --out <folder>``)."""
+    path = Path(folder) / "results.json"
+    if not path.is_file():
+        raise ValueError(f"--out {folder}: no results.json to re-render")
+    results = from_finite_json(json.loads(path.read_text(encoding="utf-8")))
+    if done_key in results:
+        raise ValueError(f"--out {folder}: results.json has its {what} already")
+    settings = settings_of(Path(folder), results)
+    command = command or f"python experiments/{script} --rerender --out {folder}"
+    prov = rerendered_provenance(folder, results.pop("provenance", {}), command, rerendered)
+    return results, settings, prov
+
+
 def rerendered_provenance(
     folder: Path, old: Mapping[str, Any], command: str, what: str
 ) -> tuple[dict[str, Any], str]:

@@ -1104,20 +1104,17 @@ def rerender(folder: Path, command: str | None = None) -> str:
     """Add the one-evaluation baselines to a committed result made before they existed, from its
     ``results.json`` (no training, no baseline run: the runs' stores are not committed), and
     write its report again; the report's text."""
-    import json
+    from ._policy_experiments import rerender_inputs
 
-    from ._policy_experiments import from_finite_json, rerendered_provenance
-
-    folder = Path(folder)
-    path = folder / "results.json"
-    if not path.is_file():
-        raise ValueError(f"--out {folder}: no results.json to re-render")
-    results = from_finite_json(json.loads(path.read_text(encoding="utf-8")))
-    if "one_evaluation" in results:
-        raise ValueError(f"--out {folder}: results.json has its one-evaluation baselines already")
-    settings = _settings_of(folder, results)
-    command = command or f"python experiments/amortized.py --rerender --out {folder}"
-    prov = rerendered_provenance(folder, results.pop("provenance", {}), command, RERENDERED)
+    results, settings, prov = rerender_inputs(
+        Path(folder),
+        done_key="one_evaluation",
+        what="one-evaluation baselines",
+        script="amortized.py",
+        command=command,
+        settings_of=_settings_of,
+        rerendered=RERENDERED,
+    )
     env = _make_env(settings)
     try:
         engines = {seed: held_out(settings, seed, env) for seed in settings.test_seeds}

@@ -848,21 +848,18 @@ RERENDERED = (
 def rerender(folder: Path, command: str | None = None) -> str:
     """Add the baselines at the policy's budget to a committed result made before they existed,
     from its ``results.json`` (the runs' store is not committed), and write its report again."""
-    import json
-
     from .. import problems as registry
-    from ._policy_experiments import from_finite_json, rerendered_provenance
+    from ._policy_experiments import rerender_inputs
 
-    folder = Path(folder)
-    path = folder / "results.json"
-    if not path.is_file():
-        raise ValueError(f"--out {folder}: no results.json to re-render")
-    results = from_finite_json(json.loads(path.read_text(encoding="utf-8")))
-    if "references" in results:
-        raise ValueError(f"--out {folder}: results.json has its policy-budget baselines already")
-    settings = _settings_of(folder, results)
-    command = command or f"python experiments/refinement.py --rerender --out {folder}"
-    prov = rerendered_provenance(folder, results.pop("provenance", {}), command, RERENDERED)
+    results, settings, prov = rerender_inputs(
+        Path(folder),
+        done_key="references",
+        what="policy-budget baselines",
+        script="refinement.py",
+        command=command,
+        settings_of=_settings_of,
+        rerendered=RERENDERED,
+    )
     problem = registry.get(settings.problem)
     add_references(settings, problem, results, untrained_policies(settings))
     return write_report(settings, results, prov)
