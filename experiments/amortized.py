@@ -5,13 +5,15 @@ per-engine CMA-ES and random search on held-out engines.
         [--train-steps ppo=200000,sac=50000] [--n-envs 16] [--train-seed 0] [--test-engines 20]
         [--budgets 1,10,30,100,300,1000,3000] [--baseline-seeds 3] [--out out/amortized]
         [--update]
-    python experiments/amortized.py --verify [--out results/amortized]
+    python experiments/amortized.py --verify [--out out/amortized]
 
-Baseline runs are kept in OUT/runs.jsonl and trained policies in OUT/policies/ (named by what
-they were trained on); a rerun skips and loads them. Writes OUT/results.md, OUT/results.json and
-OUT/value_vs_budget.png. The default OUT is git-ignored; the committed results/amortized is
-rewritten only with --out results/amortized --update. See mount_env/benchmark/amortized.py for
-the definitions (median run, break-even, amortisation).
+A quick one-seed study with anytime curves per held-out engine. Baseline runs are kept in
+OUT/runs.jsonl and trained policies in OUT/policies/ (named by what they were trained on); a
+rerun skips and loads them. Writes OUT/results.md, OUT/results.json and OUT/value_vs_budget.png
+under the git-ignored OUT. The committed results/amortized and results/amortized-cars are the
+family studies of experiments/rl_baselines.py (five seeds per algorithm, strong references, the
+physics-gradient baseline, IQMs with intervals). See mount_env/benchmark/amortized.py for the
+definitions (median run, break-even, amortisation).
 """
 
 import sys

@@ -230,7 +230,7 @@ def _unique_commands() -> list[tuple[str, str]]:
     ]
 
 
-SCRIPT_MODES = ("--verify", "--scheduler", "--polish-only", "--env", "--problem")
+SCRIPT_MODES = ("--verify", "--table", "--scheduler", "--polish-only", "--env", "--problem")
 """The flags that choose what a script does; a command's mode is its script and the first of
 these it gives (none: the script's default run)."""
 

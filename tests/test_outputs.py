@@ -98,6 +98,7 @@ def test_every_default_output_is_under_the_git_ignored_out_folder():
         amortized.DEFAULT_OUT,
         refinement.DEFAULT_OUT,
         rl_baselines.DEFAULT_OUT,
+        rl_baselines.TABLE_OUT,
         best_known.SCRATCH_OUT,
         _script("calibrate_problems").DEFAULT_OUT,
         _script("plot_engines").DEFAULT_OUT,
@@ -113,7 +114,9 @@ SCRIPT_CASES = [
     (paper.main, ["--no-progress"], "results/paper"),
     (amortized.main, ["--no-progress"], "results/amortized"),
     (refinement.main, ["--no-progress"], "results/refinement"),
-    (rl_baselines.main, ["--no-progress"], "results/rl-baselines"),
+    (rl_baselines.main, ["--no-progress"], "results/amortized"),
+    (rl_baselines.main, ["--family", "cars", "--no-progress"], "results/amortized-cars"),
+    (rl_baselines.main, ["--table", "results/amortized"], "results/rl-baselines"),
     (_script("calibrate_problems").main, ["--problems", "i4-car"], "results/problems"),
     (_script("plot_engines").main, [], "results/engines"),
 ]

@@ -134,6 +134,7 @@ def test_the_ood_ranges_lie_outside_the_training_ranges_and_the_seeds_are_disjoi
         ("train_seeds", (0, 0), "train_seeds"),
         ("reference_seeds", (), "reference_seeds"),
         ("physics_evaluations", -1, "physics_evaluations"),
+        ("family", "trucks", "family"),
     ],
 )
 def test_bad_settings_name_the_field(field, value, match):
@@ -191,6 +192,13 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
     (out / "results.json").write_text(json.dumps(data))
     assert rb.main(["--verify", "--out", str(out)]) == 1
     assert "id nominal design run 0" in capsys.readouterr().out
+    # a corrupt store line is a difference, and verify leaves the folder as it was
+    lines = stored.splitlines(keepends=True)
+    (out / "runs.jsonl").write_text("".join([lines[0][:-20] + "\n", *lines[1:]]))
+    before = sorted(p.name for p in out.iterdir())
+    assert rb.main(["--verify", "--out", str(out)]) == 1
+    assert "runs.jsonl line 1" in capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == before
 
 
 @pytest.mark.parametrize(
@@ -200,9 +208,136 @@ def test_a_tiny_run_reports_every_baseline_and_resumes_from_its_store(tmp_path, 
         (["--train-seeds", "1,1"], "--train-seeds"),
         (["--train-steps", "ppo=x"], "--train-steps"),
         (["--reference-seeds", "a"], "--reference-seeds"),
+        (["--family", "trucks"], "--family"),
+        (["--table", ""], "--table"),
+        (["--table", "no/such/folder"], "no results.json in no/such/folder"),
     ],
 )
 def test_a_bad_flag_exits_2_naming_the_flag(argv, flag, capsys):
     assert rb.main([*argv, "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and flag in err and "Traceback" not in err
+
+
+# --- families -----------------------------------------------------------------------------------
+
+
+def test_a_mixed_family_draws_every_member_and_gives_each_engine_its_members_baselines():
+    """``cars`` mixes three layouts in one action: each engine is its member's problem, the box
+    centre (action 0 of the union layout) is the member's centre, and the nominal design is the
+    member's own best known, feasible on the nominal engine."""
+    from mount_env import problems
+
+    held = rb.engines(rb.TRAIN_RANGES, range(10_000_000, 10_000_012), "cars")
+    members = {rb.member_of(h) for h in held}
+    assert members == set(rb.FAMILIES["cars"])
+    for h in held:
+        member = problems.get(rb.member_of(h))
+        assert h.problem.dim == member.dim and h.layout is not None
+        assert rb._action_dim(h) == h.layout.dim >= member.dim  # the V6 is the largest
+        centre = h.design_of(np.zeros(rb._action_dim(h)))
+        np.testing.assert_array_equal(
+            centre, member.space.to_physical(np.zeros((1, member.dim)))[0]
+        )
+        nominal = rb.nominal_design(rb.member_of(h))
+        assert member.evaluate(nominal[None, :]).feasible[0]
+    # one problem keeps the identity it had before families existed (the committed records)
+    single = rb.RLBaselineSettings().identity()
+    assert single["problem"] == "i4-car" and "problems" not in single
+    mixed = rb.RLBaselineSettings(family="cars").identity()
+    assert mixed["problems"] == list(rb.FAMILIES["cars"]) and "problem" not in mixed
+
+
+@pytest.mark.timeout(300)
+def test_a_tiny_mixed_family_run_verifies_and_the_table_copies_its_numbers(tmp_path, capsys):
+    cars, single = tmp_path / "cars", tmp_path / "single"
+    tiny = [a for a in TINY if a != "--no-progress"] + ["--no-progress"]
+    assert rb.main([*tiny, "--family", "cars", "--out", str(cars)]) == 0
+    assert rb.main([*tiny, "--out", str(single)]) == 0
+    report = (cars / "results.md").read_text()
+    assert "family `cars`" in report and "mixed layouts" in report
+    assert rb.main(["--verify", "--out", str(cars)]) == 0
+    assert "checks agree" in capsys.readouterr().out
+    table = tmp_path / "table"
+    assert rb.main(["--table", f"{single},{cars}", "--out", str(table)]) == 0
+    text = (table / "results.md").read_text()
+    assert "## Provenance" in text and "What is learned that no baseline reaches" in text
+    data = json.loads((table / "results.json").read_text())
+    assert [(r["family"], r["split"]) for r in data["families"]] == [
+        ("i4-car", "id"),
+        ("i4-car", "ood"),
+        ("cars", "id"),
+        ("cars", "ood"),
+    ]
+    for record in data["families"]:
+        source = json.loads(
+            ((single if record["family"] == "i4-car" else cars) / "results.json").read_text()
+        )
+        rows = source["splits"][record["split"]]["rows"]
+        assert record["fixed_design_gap"] == rows["nominal design"]["median_gap"]
+        best = max(
+            ("centre", "nominal design", "random @1", "sac untrained", "physics untrained"),
+            key=lambda k: rows[k]["iqm"],
+        )
+        assert record["best_baseline"] == best
+        for name, learner in record["learners"].items():
+            assert learner["iqm"] == rows[name]["iqm"] and learner["ci"] == rows[name]["ci"]
+            low, high = learner["ci"]
+            above, below = low > rows[best]["ci"][1], high < rows[best]["ci"][0]
+            assert learner["verdict"].startswith(
+                "beats" if above else "is beaten" if below else "is not"
+            )
+    # a folder that is not a family study is refused, naming it
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "results.json").write_text(json.dumps({"runs": []}))
+    assert rb.main(["--table", str(tmp_path / "other"), "--out", str(table)]) == 2
+    assert "not a result of experiments/rl_baselines.py" in capsys.readouterr().err
+
+
+# --- the committed family studies and their table ----------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ("amortized", "amortized-cars")
+
+
+@pytest.mark.parametrize("folder", COMMITTED)
+def test_the_committed_family_studies_carry_what_issue_21_asks(folder):
+    """Five seeds per learner, every baseline row, a fixed-design gap of at least 25 % on the
+    in-distribution engines, each reference the best feasible value of its rows, and the
+    committed table holding the same numbers (JSON only: --verify re-evaluates, below)."""
+    path = ROOT / "results" / folder / "results.json"
+    if not path.is_file():
+        pytest.skip(f"results/{folder} is not committed")
+    data = json.loads(path.read_text())
+    assert set(data["policies"]) == {"ppo", "sac", "physics"}
+    for d in data["splits"].values():
+        rows = d["rows"]
+        for name in ("centre", "nominal design", "random @1"):
+            assert rows[name]["runs"] >= 1
+        for name in data["policies"]:
+            assert rows[name]["runs"] >= 5 and rows[f"{name} untrained"]["runs"] >= 5
+            assert len(rows[name]["break_even"]) == rows[name]["runs"]
+        for j, ref in enumerate(d["reference"]):
+            found = [run[j] for row in rows.values() for run in row["entries"]]
+            assert all(not e["feasible"] or e["value"] >= ref for e in found)
+    gap = data["splits"]["id"]["rows"]["nominal design"]["median_gap"]
+    assert gap == "inf" or gap >= 0.25
+    table = ROOT / "results" / "rl-baselines" / "results.json"
+    if table.is_file():
+        family = data["settings"].get("family", "i4-car")
+        records = [r for r in json.loads(table.read_text())["families"] if r["family"] == family]
+        assert {r["split"] for r in records} == set(data["splits"])
+        for r in records:
+            rows = data["splits"][r["split"]]["rows"]
+            for name, learner in r["learners"].items():
+                assert learner["iqm"] == rows[name]["iqm"] and learner["ci"] == rows[name]["ci"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("folder", COMMITTED)
+def test_the_committed_family_studies_verify(folder, capsys):
+    if not (ROOT / "results" / folder / "results.json").is_file():
+        pytest.skip(f"results/{folder} is not committed")
+    assert rb.main(["--verify", "--out", str(ROOT / "results" / folder)]) == 0
+    assert "checks agree" in capsys.readouterr().out

@@ -661,7 +661,9 @@ def test_an_empty_out_flag_exits_2_before_anything_is_written(
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("folder", ["amortized", "amortized-cars", "refinement"])
+# results/amortized* are family studies of rl_baselines.py since issue 21 (test_rl_baselines
+# checks their networks and designs); refinement's committed result is this module's
+@pytest.mark.parametrize("folder", ["refinement"])
 def test_a_rerun_with_the_committed_settings_finds_the_committed_policies(folder: str) -> None:
     """The committed policies are named by their identity: a rerun of the committed command
     (its settings, read back from results.json) loads them instead of training again."""
@@ -704,26 +706,12 @@ def test_a_rerun_with_the_committed_settings_finds_the_committed_policies(folder
 
 
 def test_the_committed_results_re_evaluate():
-    """Every design reported in results/amortized and results/refinement is the problem's value
-    of that design (the default settings, so held_out_problem rebuilds each engine)."""
-    root = Path(__file__).resolve().parents[1] / "results"
-    amortized = root / "amortized" / "results.json"
-    refinement = root / "refinement" / "results.json"
-    if not (amortized.is_file() and refinement.is_file()):
-        pytest.skip("the experiments' results are not committed")
-    saved = json.loads(amortized.read_text(encoding="utf-8"))
-    settings = A.AmortizedSettings()
-    assert saved["settings"]["test_seeds"] == list(settings.test_seeds)
-    problem_of = {s: A.held_out_problem(settings, s) for s in settings.test_seeds}
-    _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
-    _check_cells(saved, "engines", "engine_seed")
-    cars = root / "amortized-cars" / "results.json"
-    if cars.is_file():  # the family mixing layouts: python experiments/amortized.py --problems cars
-        saved = json.loads(cars.read_text(encoding="utf-8"))
-        family = A.AmortizedSettings(problems=tuple(saved["settings"]["problems"]))
-        problem_of = {s: A.held_out_problem(family, s) for s in family.test_seeds}
-        _check_design_entries(saved, lambda entry: problem_of[entry["engine_seed"]])
-        _check_cells(saved, "engines", "engine_seed")
+    """Every design reported in results/refinement is the problem's value of that design
+    (results/amortized* are rl_baselines.py's, re-checked by its --verify in
+    test_rl_baselines)."""
+    refinement = Path(__file__).resolve().parents[1] / "results" / "refinement" / "results.json"
+    if not refinement.is_file():
+        pytest.skip("the experiment's result is not committed")
     refined = json.loads(refinement.read_text(encoding="utf-8"))
     problem = problems.get(refined["problem"])
     _check_design_entries(refined, lambda entry: problem)

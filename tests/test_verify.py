@@ -375,14 +375,17 @@ def test_best_known_verify_re_evaluates_the_stored_designs(tmp_path):
 
 @pytest.mark.timeout(900)
 def test_amortized_verify_re_evaluates_designs_and_policies_and_catches_a_changed_value(tmp_path):
-    import shutil
+    # a small run of its own: the committed results/amortized* are family studies of
+    # rl_baselines.py since issue 21 (their --verify is tested in test_rl_baselines)
+    from test_rl_experiments import TINY_AMORTIZED
 
     from mount_env.benchmark import amortized
 
     folder = tmp_path / "amortized"
-    shutil.copytree(ROOT / "results" / "amortized", folder)
+    with contextlib.redirect_stderr(io.StringIO()):
+        amortized.run(amortized.AmortizedSettings(out=folder, **TINY_AMORTIZED))
     results = json.loads((folder / "results.json").read_text(encoding="utf-8"))
-    engine = results["engines"][3]
+    engine = results["engines"][1]
     sac = engine["policies"]["sac"]
     sac["value"] *= 1 + 10 * amortized.POLICY_RTOL  # the committed table claims another value
     (folder / "results.json").write_text(json.dumps(results), encoding="utf-8")

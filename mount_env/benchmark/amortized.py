@@ -169,7 +169,9 @@ def _default_options() -> dict[str, dict[str, Any]]:
 
 
 DEFAULT_OUT = default_out("amortized")
-"""The default ``--out``, which git ignores; the committed results/amortized needs ``--update``."""
+"""The default ``--out``, which git ignores. The committed ``results/amortized*`` are family
+studies of :mod:`.rl_baselines` (five seeds, strong references, the physics baseline) since
+issue 21; this one-seed study with its anytime curves is a quick tool beside them."""
 
 
 @dataclass(frozen=True)
@@ -1073,6 +1075,12 @@ builds; 1e-4 of the value is far below the gaps the tables report (percent and m
 
 def _settings_of(folder: Path, results: Mapping[str, Any]) -> AmortizedSettings:
     """The settings that decide the held-out engines of a committed ``results.json``."""
+    if "splits" in results:  # a family study of rl_baselines.py (results/amortized* since 21)
+        raise ValueError(
+            f"{folder}/results.json is a family study of experiments/rl_baselines.py, not a "
+            f"result of amortized.py; check it with python experiments/rl_baselines.py --verify "
+            f"--out {folder}"
+        )
     stored = results["settings"]
     ranges = EngineRanges(**{name: tuple(v) for name, v in stored["ranges"].items()})
     return AmortizedSettings(

@@ -1,13 +1,18 @@
-"""RL against the baselines it must beat, on a family of engines whose optimum moves (issue 21).
+"""RL against the baselines it must beat, on families of engines whose optimum moves (issue 21).
 
-The earlier amortisation results (:mod:`.amortized`) trained one seed per algorithm on a family
-whose optimum barely moves: the base problem's best-known design, applied unchanged, beat every
-policy there. This experiment asks the question so that the answer can be trusted:
+The one-seed amortisation study (:mod:`.amortized`) ran on a family whose optimum barely moves:
+the base problem's best-known design, applied unchanged, beat every policy there. This
+experiment asks the question so that the answer can be trusted. Its family studies are the
+committed ``results/amortized`` (``--family i4-car``) and ``results/amortized-cars``
+(``--family cars``); ``--table`` gathers them into the RL baseline table
+(``results/rl-baselines``).
 
-- **The family** is ``i4-car`` on ``EngineMountRandomized-v0`` with wide ranges
+- **The family** (:data:`FAMILIES`) is ``i4-car``, or ``cars`` (the inline four, the inline
+  three and the V6 mixed in one action layout), on ``EngineMountRandomized-v0`` with wide ranges
   (:data:`TRAIN_RANGES`: crank speed ×0.6–1.5 of every scenario, masses, gas pressure and damping),
   so that one engine's best design is not another's. How much amortisation is possible at all is
-  the **fixed-design gap**: the median gap of the nominal best-known design on the test engines.
+  the **fixed-design gap**: the median gap of the nominal best-known design (each engine's
+  member's) on the test engines.
 - **Splits** (CARL's convention of named context sets): training engines come from the training
   environments' own random stream (``make_vec_env`` seeds ``seed + i``); ``validation`` engines
   (reset seeds 5 000 000 + i) draw the learning curves; ``id`` test engines (10 000 000 + i) are
@@ -97,6 +102,14 @@ __all__ = [
 
 ENV_ID = "mount_env/EngineMountRandomized-v0"
 PROBLEM = "i4-car"
+FAMILIES: Mapping[str, tuple[str, ...]] = {
+    "i4-car": ("i4-car",),
+    "cars": ("i4-car", "i3-car", "v6-60"),
+}
+"""The families this experiment runs on: one problem (its engines randomised) or several mixed
+layouts (``EngineMountRandomized-v0`` with ``problems=``: each reset draws a member, the action
+is the union layout and the observation carries the member's one-hot). Every member takes the
+same engine ranges."""
 VERSION = 1
 """Bumped whenever a change alters what a stored run or a saved policy means."""
 
@@ -134,7 +147,14 @@ VALIDATION_SEED_BASE = 5_000_000
 
 ALGORITHMS = ("ppo", "sac")
 REFERENCE_OPTIMIZERS = ("cmaes", "random")
-DEFAULT_OUT = default_out("rl-baselines")
+
+
+def family_out(family: str) -> Path:
+    """The default (git-ignored) output of a family study: ``out/rl-baselines-<family>``."""
+    return default_out(f"rl-baselines-{family}")
+
+
+DEFAULT_OUT = family_out(PROBLEM)
 
 
 def _default_steps() -> dict[str, int]:
@@ -150,6 +170,8 @@ class RLBaselineSettings:
     3000 evaluations and two polishes) of about a minute each.
     """
 
+    family: str = PROBLEM
+    """A name of :data:`FAMILIES`."""
     algorithms: tuple[str, ...] = ALGORITHMS
     train_steps: Mapping[str, int] = field(default_factory=_default_steps)
     physics_evaluations: int = 30_000
@@ -166,6 +188,8 @@ class RLBaselineSettings:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.family, str) or self.family not in FAMILIES:
+            raise ValueError(f"family: {self.family!r} is not one of {list(FAMILIES)}")
         algorithms = tuple(self.algorithms)
         for name in algorithms:
             if name not in ALGORITHMS:
@@ -207,7 +231,15 @@ class RLBaselineSettings:
             split: {n: list(getattr(r, n)) for n in EngineRanges.names()}
             for split, (r, _) in {"train": (TRAIN_RANGES, 0), **SPLITS}.items()
         }
-        return {"version": VERSION, "env_id": ENV_ID, "problem": PROBLEM, "ranges": ranges}
+        # one problem keeps the key it had before families existed, so that the committed
+        # results/amortized (i4-car) keeps its records and networks
+        members = FAMILIES[self.family]
+        problem = {"problem": members[0]} if len(members) == 1 else {"problems": list(members)}
+        return {"version": VERSION, "env_id": ENV_ID, **problem, "ranges": ranges}
+
+    def env_kwargs(self, ranges: EngineRanges) -> dict[str, Any]:
+        """The environment's arguments for this family with ``ranges``."""
+        return _Family(ranges, FAMILIES[self.family]).env_kwargs
 
     def to_dict(self) -> dict[str, Any]:
         return _jsonable(
@@ -235,17 +267,21 @@ class _Family:
     """The two attributes :func:`.amortized.held_out` reads of its settings."""
 
     ranges: EngineRanges
+    members: tuple[str, ...] = (PROBLEM,)
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
-        return {"problem": PROBLEM, "ranges": self.ranges}
+        if len(self.members) == 1:
+            return {"problem": self.members[0], "ranges": self.ranges}
+        return {"problems": list(self.members), "ranges": self.ranges}
 
 
-def engines(ranges: EngineRanges, seeds: Sequence[int]) -> list[Any]:
-    """The engines ``reset(seed=s)`` draws from ``ranges``, as :class:`.amortized.HeldOut`."""
+def engines(ranges: EngineRanges, seeds: Sequence[int], family: str = PROBLEM) -> list[Any]:
+    """The engines ``reset(seed=s)`` draws from ``ranges`` (in the family of that name), as
+    :class:`.amortized.HeldOut`."""
     from .amortized import held_out
 
-    family = _Family(ranges)
+    family = _Family(ranges, FAMILIES[family])
     env = make_env(ENV_ID, family.env_kwargs)
     try:
         return [held_out(family, int(s), env) for s in seeds]
@@ -253,11 +289,17 @@ def engines(ranges: EngineRanges, seeds: Sequence[int]) -> list[Any]:
         env.close()
 
 
-def nominal_design() -> np.ndarray:
-    """The base problem's best-known (physical) design: the fixed design of the baselines."""
+def member_of(engine: Any) -> str:
+    """The registered problem an engine was drawn of (its problem is named ``member@seed``)."""
+    return str(engine.problem.name).split("@", 1)[0]
+
+
+def nominal_design(problem: str = PROBLEM) -> np.ndarray:
+    """A member's best-known (physical) design: the fixed design of the baselines (in a mixed
+    family, each engine gets its own member's)."""
     from .. import problems
 
-    known = problems.get(PROBLEM).best_known
+    known = problems.get(problem).best_known
     assert known is not None
     return np.asarray(known.design, dtype=float)
 
@@ -400,7 +442,7 @@ def train_sb3(
     _say(settings, f"train {algorithm} seed {seed}: {steps} steps …")
     with _quiet_torch():
         venv = make_vec_env(
-            ENV_ID, n_envs, seed=seed, problem=PROBLEM, ranges=TRAIN_RANGES, reward="log"
+            ENV_ID, n_envs, seed=seed, reward="log", **settings.env_kwargs(TRAIN_RANGES)
         )
         if normalize:
             venv = VecNormalize(venv, **dict(normalize))
@@ -484,7 +526,7 @@ def train_physics(
             curve.append({"evaluations": int(evaluations), "wall_time_s": wall_s, **point})
 
     trained = physics_policy.train_physics_policy(
-        {"problem": PROBLEM, "ranges": TRAIN_RANGES},
+        settings.env_kwargs(TRAIN_RANGES),
         evaluations=settings.physics_evaluations,
         seed=seed,
         callback=checkpoint,
@@ -558,7 +600,6 @@ def references(
 
     done = store.load()
     out: dict[str, Any] = {}
-    nominal = nominal_design()
     held_all = [(split, h) for split, held in tests.items() for h in held]
 
     computed: list[str] = []
@@ -602,7 +643,10 @@ def references(
                 if opt == "cmaes":
                     cmaes.append(record)
         best_cmaes = min((r["at_budgets"][-1] for r in cmaes), key=rank_key)
-        starts = {"nominal": nominal, "cmaes-best": np.asarray(best_cmaes["design"])}
+        starts = {
+            "nominal": nominal_design(member_of(h)),
+            "cmaes-best": np.asarray(best_cmaes["design"]),
+        }
         for start, design in starts.items():
             fields = {
                 **settings.identity(),
@@ -699,6 +743,10 @@ def _lower_median(values: Sequence[float]) -> float:
 # --- analysis -----------------------------------------------------------------------------------
 
 
+def _action_dim(h: Any) -> int:
+    return int(h.problem.dim if h.layout is None else h.layout.dim)
+
+
 def _entry(h: Any, action: Sequence[float] | None = None, design: Any = None) -> dict[str, Any]:
     design = h.design_of(np.asarray(action)) if design is None else np.asarray(design)
     return evaluate_design(h.problem, design)
@@ -711,12 +759,12 @@ def analyse(
     policies: Mapping[str, Mapping[int, Mapping[str, Any]]],
 ) -> dict[str, Any]:
     """Every row's per-(run, engine) entries, the references, the scores and the statistics."""
-    nominal = nominal_design()
     results: dict[str, Any] = {"settings": settings.to_dict(), "splits": {}}
     for split, held in tests.items():
         rows: dict[str, list[list[dict[str, Any]]]] = {}
-        rows["centre"] = [[_entry(h, action=np.zeros(h.problem.dim)) for h in held]]
-        rows["nominal design"] = [[_entry(h, design=nominal) for h in held]]
+        # the box centre: action 0 of the family's layout is 0 in every member's entries
+        rows["centre"] = [[_entry(h, action=np.zeros(_action_dim(h))) for h in held]]
+        rows["nominal design"] = [[_entry(h, design=nominal_design(member_of(h))) for h in held]]
         by_engine: dict[tuple[int, str], list[Mapping[str, Any]]] = {}
         polished: dict[int, list[Mapping[str, Any]]] = {}
         for r in refs.values():
@@ -862,7 +910,14 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
     lines = [
         "# RL against its baselines on engines whose optimum moves",
         "",
-        f"- family: `{PROBLEM}` on `{ENV_ID}`; training and `id` ranges "
+        f"- family `{settings.family}`: "
+        + ", ".join(f"`{m}`" for m in FAMILIES[settings.family])
+        + (
+            " (mixed layouts: each engine draws a member)"
+            if len(FAMILIES[settings.family]) > 1
+            else ""
+        )
+        + f" on `{ENV_ID}`; training and `id` ranges "
         + _ranges_text(TRAIN_RANGES)
         + "; `ood` ranges "
         + _ranges_text(OOD_RANGES),
@@ -940,22 +995,12 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
                 table,
             ).rstrip("\n")
         )
-        best = max(
-            BASELINE_ROWS + tuple(f"{p} untrained" for p in results["policies"]),
-            key=lambda k: rows[k]["iqm"] if k in rows else -1,
-        )
+        best = best_baseline(rows, list(results["policies"]))
         lines += ["", f"Best one-evaluation baseline: **{best}** (IQM {rows[best]['iqm']:.3f})."]
         for name in results["policies"]:
             s = rows[name]
             low, high = s["ci"]
-            b = rows[best]
-            verdict = (
-                "beats it (interval above)"
-                if low > b["ci"][1]
-                else "is beaten by it (interval below)"
-                if high < b["ci"][0]
-                else "is not distinguishable from it (intervals overlap)"
-            )
+            verdict = _verdict(s, rows[best])
             lines.append(f"- {name}: IQM {s['iqm']:.3f} [{low:.3f}, {high:.3f}] {verdict}.")
         lines.append("")
     lines += ["## Training cost, and the learning curves at equal cost", ""]
@@ -987,6 +1032,22 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "",
     ]
     return "\n".join(lines) + "\n"
+
+
+def best_baseline(rows: Mapping[str, Mapping[str, Any]], policies: Sequence[str]) -> str:
+    """The one-evaluation baseline row (centre, nominal design, random @1, an untrained policy)
+    with the highest IQM: what a learned policy's claim is stated against."""
+    names = BASELINE_ROWS + tuple(f"{p} untrained" for p in policies)
+    return max((k for k in names if k in rows), key=lambda k: rows[k]["iqm"])
+
+
+def _verdict(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
+    low, high = row["ci"]
+    if low > baseline["ci"][1]:
+        return "beats it (interval above)"
+    if high < baseline["ci"][0]:
+        return "is beaten by it (interval below)"
+    return "is not distinguishable from it (intervals overlap)"
 
 
 def curve_at(curve: Sequence[Mapping[str, float]], key: str, x: float) -> Mapping[str, float]:
@@ -1088,11 +1149,15 @@ def run(settings: RLBaselineSettings) -> dict[str, Any]:
     """Train (or load) every policy, run (or read) the references, analyse and report."""
     with reference_store(settings.out) as store:
         tests = {
-            split: engines(ranges, [base + i for i in range(settings.n_test)])
+            split: engines(ranges, [base + i for i in range(settings.n_test)], settings.family)
             for split, (ranges, base) in SPLITS.items()
         }
         validation = _Validation(
-            engines(TRAIN_RANGES, [VALIDATION_SEED_BASE + i for i in range(settings.n_validation)])
+            engines(
+                TRAIN_RANGES,
+                [VALIDATION_SEED_BASE + i for i in range(settings.n_validation)],
+                settings.family,
+            )
         )
         refs, computed = references(settings, tests, store)
         policies: dict[str, dict[int, Mapping[str, Any]]] = {}
@@ -1125,9 +1190,15 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     parser = argparse.ArgumentParser(
         prog="experiments/rl_baselines.py",
         formatter_class=HelpFormatter,
-        description="Train PPO, SAC and a physics-gradient network over a wide i4-car family "
+        description="Train PPO, SAC and a physics-gradient network over a wide engine family "
         "and state them against the centre, the nominal design, random search and the untrained "
         "policy, on in- and out-of-distribution test engines.",
+    )
+    parser.add_argument(
+        "--family",
+        default=default.family,
+        help=f"the engine family: {', '.join(FAMILIES)} (cars: the inline four, the inline "
+        "three and the V6 mixed, one layout)",
     )
     parser.add_argument(
         "--algorithms",
@@ -1183,8 +1254,8 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     parser.add_argument(
         "--out",
         default=None,
-        help=f"output folder (default {default.out}, which git ignores; committed results "
-        "such as results/rl-baselines need --update)",
+        help="output folder (default out/rl-baselines-FAMILY, which git ignores; committed "
+        "results such as results/amortized need --update)",
     )
     add_update_flag(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
@@ -1197,7 +1268,7 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     )
     args = parser.parse_args(argv)
 
-    out = resolve_out(args.out, default.out, args.update)
+    out = resolve_out(args.out, family_out(str(args.family)), args.update)
     try:
         return _settings_of_flags(args, out)
     except ValueError as error:  # name the flag, not the field
@@ -1209,6 +1280,7 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
 
 def _settings_of_flags(args: argparse.Namespace, out: Path) -> RLBaselineSettings:
     return RLBaselineSettings(
+        family=args.family,
         algorithms=csv_names(args.algorithms),
         train_steps=parse_mapping(args.train_steps, "--train-steps"),
         physics_evaluations=args.physics_evaluations,
@@ -1222,6 +1294,226 @@ def _settings_of_flags(args: argparse.Namespace, out: Path) -> RLBaselineSetting
         out=out,
         progress=not args.no_progress,
     )
+
+
+# --- --table: the RL baseline table over families -----------------------------------------------
+
+TABLE_OUT = default_out("rl-baselines")
+"""The default ``--out`` of ``--table`` (git-ignored; the committed results/rl-baselines needs
+``--update``)."""
+
+
+def _num(value: Any) -> float:
+    """A number of results.json: "inf" is ∞ and null (a NaN: no break-even) is NaN."""
+    if value is None:
+        return math.nan
+    return _inf(value)
+
+
+def _ci_text(row: Mapping[str, Any]) -> str:
+    if row["runs"] < 2:
+        return f"{row['iqm']:.3f}"
+    return f"{row['iqm']:.3f} [{row['ci'][0]:.3f}, {row['ci'][1]:.3f}]"
+
+
+def _position(verdict: str) -> str:
+    return {"beats": "above", "is beaten": "below"}.get(
+        verdict.split(" it ")[0].rsplit(" by", 1)[0], "overlapping"
+    )
+
+
+def _link(target: Path, out: Path | None) -> str:
+    import os
+
+    return str(target) if out is None else os.path.relpath(target.resolve(), out.resolve())
+
+
+def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str, dict[str, Any]]:
+    """The RL baseline table of the family studies in ``folders`` (each a results.json of this
+    experiment): per family and split the fixed-design gap, the best one-evaluation baseline,
+    each learner's IQM [95 % interval] and verdict against that baseline, its feasible share
+    and break-even, and per-engine CMA-ES at the reference budget. Numbers are copied, not
+    recomputed (``--verify`` on each folder re-checks them); links are relative to ``out``.
+    ValueError for a folder that is not one of this experiment's results."""
+    records: list[dict[str, Any]] = []
+    sources: list[dict[str, Any]] = []
+    for folder in folders:
+        path = Path(folder) / "results.json"
+        if not path.is_file():
+            raise ValueError(f"--table: no results.json in {folder}")
+        data = json.loads(path.read_text("utf-8"))
+        if not isinstance(data.get("splits"), dict) or "policies" not in data:
+            raise ValueError(f"--table: {path} is not a result of experiments/rl_baselines.py")
+        settings = data["settings"]
+        family = settings.get("family", PROBLEM)
+        budget = int(settings["reference_budget"])
+        prov = data.get("provenance", {})
+        sources.append(
+            {
+                "folder": str(folder),
+                "family": family,
+                "commit": prov.get("commit"),
+                "command": prov.get("command"),
+            }
+        )
+        learners = list(data["policies"])
+        for split, d in data["splits"].items():
+            rows = d["rows"]
+            best = best_baseline(rows, learners)
+            record: dict[str, Any] = {
+                "family": family,
+                "members": list(FAMILIES.get(family, (family,))),
+                "split": split,
+                "engines": len(d["engines"]),
+                "fixed_design_gap": _num(rows["nominal design"]["median_gap"]),
+                "best_baseline": best,
+                "best_baseline_iqm": rows[best]["iqm"],
+                "cmaes": {
+                    "budget": budget,
+                    "iqm": rows[f"cmaes @{budget}"]["iqm"],
+                    "ci": rows[f"cmaes @{budget}"]["ci"],
+                },
+                "learners": {},
+            }
+            for name in learners:
+                row = rows[name]
+                medians = [_num(r["median"]) for r in row["break_even"]]
+                even = math.nan if any(map(math.isnan, medians)) else _lower_median(medians)
+                record["learners"][name] = {
+                    "runs": row["runs"],
+                    "iqm": row["iqm"],
+                    "ci": row["ci"],
+                    "feasible_share": row["feasible_share"],
+                    "median_gap": _num(row["median_gap"]),
+                    "break_even": even,
+                    "verdict": _verdict(row, rows[best]),
+                }
+            records.append(record)
+    if not records:
+        raise ValueError("--table: give at least one folder")
+    learners = sorted(
+        {n for r in records for n in r["learners"]}, key=lambda n: (n == "physics", n)
+    )
+    head = ["family", "split", "fixed-design gap", "best baseline: IQM of q"]
+    head += [f"{n}: IQM of q [95 % CI]" for n in learners] + ["CMA-ES per engine"]
+    table = []
+    for r in records:
+        row = [
+            f"`{r['family']}`",
+            f"`{r['split']}`",
+            _pct(r["fixed_design_gap"]),
+            f"{r['best_baseline']}: {r['best_baseline_iqm']:.3f}",
+        ]
+        for n in learners:
+            x = r["learners"].get(n)
+            row.append("" if x is None else _ci_text(x))
+        row.append(f"@{r['cmaes']['budget']}: {r['cmaes']['iqm']:.3f}")
+        table.append(row)
+    detail = []
+    for r in records:
+        for n in learners:
+            x = r["learners"].get(n)
+            if x is None:
+                continue
+            detail.append(
+                [
+                    f"`{r['family']}`",
+                    f"`{r['split']}`",
+                    n,
+                    str(x["runs"]),
+                    f"{100 * x['feasible_share']:.0f} %",
+                    _pct(x["median_gap"]),
+                    _evals(x["break_even"], r["cmaes"]["budget"]),
+                    f"interval {_position(x['verdict'])} {r['best_baseline']}'s",
+                ]
+            )
+    beaten = [
+        f"{n} on `{r['family']}`/`{r['split']}`"
+        for r in records
+        for n, x in r["learners"].items()
+        if x["verdict"].startswith("beats")
+    ]
+    lines = [
+        "# The RL baseline table",
+        "",
+        "Each family study (a folder below, made by `experiments/rl_baselines.py --family …`) "
+        'trains PPO and SAC (the shipped rl-zoo3 files, `reward="log"`) and a network '
+        "through the physics gradient, five seeds each, and scores every design on held-out "
+        "engines by q = reference / penalised value (1 = the engine's strong reference: "
+        "long CMA-ES and exact-gradient polishes). IQM over runs × engines with 95 % "
+        "stratified bootstrap intervals. The best baseline is the best of the one-evaluation "
+        "designs: the box centre, the nominal best-known design applied unchanged, random "
+        "search's first evaluation and each untrained network. The fixed-design gap (the "
+        "nominal design's median gap) is how much room amortisation has.",
+        "",
+        simple_markdown_table(head, table).rstrip("\n"),
+        "",
+        "Per learner: the share of feasible designs, the median gap to the references, the "
+        "median break-even (per-engine CMA-ES evaluations that match the design; `> B` a bound, "
+        "`—` when some design is infeasible, so no amortisation is claimed) and the verdict "
+        "against the best baseline (intervals apart or overlapping):",
+        "",
+        simple_markdown_table(
+            [
+                "family",
+                "split",
+                "learner",
+                "seeds",
+                "feasible",
+                "median gap",
+                "break-even",
+                "against the best baseline",
+            ],
+            detail,
+        ).rstrip("\n"),
+        "",
+        "**What is learned that no baseline reaches:** "
+        + (
+            "; ".join(beaten) + "."
+            if beaten
+            else "nothing. No learner's interval lies above the best one-evaluation baseline's on "
+            "any family or split."
+        ),
+        "",
+        "Sources:",
+        "",
+        *[
+            f"- [`{x['folder']}`]({_link(Path(x['folder']) / 'results.md', out)}) "
+            f"(family `{x['family']}`): `{x['command']}` at commit `{x['commit']}`"
+            for x in sources
+        ],
+        "",
+    ]
+    return "\n".join(lines) + "\n", {"families": records, "sources": sources}
+
+
+def table_main(args: Sequence[str]) -> int:
+    """``--table DIR,DIR [--out OUT] [--update]``: write the RL baseline table of those family
+    studies to OUT/results.md and OUT/results.json, with provenance; exit 2 on bad input."""
+    from .jobs import invoked_as
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # type: ignore[override]
+            raise ValueError(f"--table: {message}")
+
+    parser = Parser(prog="experiments/rl_baselines.py --table")
+    parser.add_argument("--table", required=True, help="comma-separated family-study folders")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--no-progress", action="store_true", help="accepted; nothing to show")
+    add_update_flag(parser)
+    try:
+        ns = parser.parse_args(list(args))
+        out = resolve_out(ns.out, TABLE_OUT, ns.update)
+        folders = [Path(f) for f in csv_names(ns.table)]
+        with invoked_as("experiments/rl_baselines.py", list(args)):
+            text, data = family_table(folders, out)
+            out.mkdir(parents=True, exist_ok=True)
+            write_results(out, text, data)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    return 0
 
 
 # --- --verify -----------------------------------------------------------------------------------
@@ -1253,6 +1545,28 @@ def _inf(value: Any) -> float:
     return math.inf if value == "inf" else float(value)
 
 
+def _read_store(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """The store's records, read only: a verify must not change a committed folder, so a line
+    that a run would set aside (torn, not JSON, failing :func:`_check_record`) is reported as a
+    difference instead."""
+    records, bad = [], []
+    if not path.is_file():
+        return records, [f"{path}: missing (the references' runs and polishes)"]
+    for number, line in enumerate(path.read_text("utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            if not isinstance(record, dict):
+                raise ValueError("not a JSON object")
+            _check_record(record)
+        except ValueError as error:
+            bad.append(f"{path.name} line {number}: {error}")
+            continue
+        records.append(record)
+    return records, bad
+
+
 def verify(folder: Path) -> tuple[bool, str]:
     """Re-check a committed result without training or searching: every stored design
     re-evaluates to its value (:data:`VALUE_RTOL`) and feasibility; every trained network of
@@ -1265,13 +1579,13 @@ def verify(folder: Path) -> tuple[bool, str]:
     data = json.loads(path.read_text("utf-8"))
     settings = _settings_from(Path(folder), data["settings"])
     tests = {
-        split: engines(ranges, [base + i for i in range(settings.n_test)])
+        split: engines(ranges, [base + i for i in range(settings.n_test)], settings.family)
         for split, (ranges, base) in SPLITS.items()
     }
-    store = RunStore(Path(folder) / "runs.jsonl", validate=_check_record)
-    polishes = [r for r in store.load().values() if r["kind"] == "polish"]
-    problems: list[str] = []
-    checks = 0
+    stored_records, unreadable = _read_store(Path(folder) / "runs.jsonl")
+    polishes = [r for r in stored_records if r["kind"] == "polish"]
+    problems: list[str] = list(unreadable)
+    checks = len(unreadable)
     # the bootstrap resamples with a fixed seed: the same bits on the versions that made it; on
     # others (numpy's generator or SciPy's bootstrap changed) its Monte-Carlo error, about 0.005
     # at 2000 resamples of these scores, is what the interval may move by
@@ -1365,6 +1679,8 @@ def main(argv: list[str] | None = None) -> int:
     from ._policy_experiments import verify_main
 
     args = list(sys.argv[1:] if argv is None else argv)
+    if any(a == "--table" or a.startswith("--table=") for a in args):
+        return table_main(args)
     if "--verify" in args:
         return verify_main(args, DEFAULT_OUT, verify)
     return script_main(
