@@ -145,6 +145,14 @@ SPLITS: Mapping[str, tuple[EngineRanges, int]] = {
 VALIDATION_SEED_BASE = 5_000_000
 """First reset seed of the validation engines (training ranges) of the learning curves."""
 
+PHYSICS_LR_FINAL = 1e-4
+"""The physics-gradient network's learning rate decays from
+:data:`~.physics_policy.DEFAULT_LR` to this on a cosine over its budget. At the constant rate its
+designs swing late in training: on ``cars`` (seed 0, 30 000 calls) the validation
+geometric-mean penalised value reached 48.7 N at 15 000 calls and ended at 1609 N, all infeasible;
+with the decay it fell to 46.1 N (seed 1: 52.8 N), every design feasible. So a learning-curve
+point is on this schedule, not what a shorter training would end at."""
+
 ALGORITHMS = ("ppo", "sac")
 REFERENCE_OPTIMIZERS = ("cmaes", "random")
 
@@ -499,6 +507,7 @@ def train_physics(
         "trainer": {
             "batch_engines": physics_policy.DEFAULT_BATCH_ENGINES,
             "lr": physics_policy.DEFAULT_LR,
+            "lr_final": PHYSICS_LR_FINAL,
             "hidden": list(physics_policy.DEFAULT_HIDDEN),
         },
         "n_validation": settings.n_validation,
@@ -529,6 +538,7 @@ def train_physics(
         settings.env_kwargs(TRAIN_RANGES),
         evaluations=settings.physics_evaluations,
         seed=seed,
+        lr_final=PHYSICS_LR_FINAL,
         callback=checkpoint,
     )
     physics_policy.save(trained, stem.with_name(stem.name + "-net"))
@@ -882,6 +892,12 @@ def analyse(
 BASELINE_ROWS = ("centre", "nominal design", "random @1")
 
 
+def physics_policy_lr() -> float:
+    from .physics_policy import DEFAULT_LR
+
+    return float(DEFAULT_LR)
+
+
 def _pct(x: float) -> str:
     if math.isinf(x):
         return "∞"
@@ -944,7 +960,8 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "- PPO and SAC: the shipped rl-zoo3 hyperparameters "
         f'(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}), `reward="log"`; '
         f"physics: a network trained through the physics gradient, {settings.physics_evaluations} "
-        "simulator calls (SAC's)",
+        "simulator calls (SAC's), Adam with its rate decaying from "
+        f"{physics_policy_lr():g} to {PHYSICS_LR_FINAL:g} on a cosine",
         "",
     ]
     for split, data in results["splits"].items():
