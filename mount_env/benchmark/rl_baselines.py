@@ -1018,7 +1018,10 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
             s = rows[name]
             low, high = s["ci"]
             verdict = _verdict(s, rows[best])
-            lines.append(f"- {name}: IQM {s['iqm']:.3f} [{low:.3f}, {high:.3f}] {verdict}.")
+            lines.append(
+                f"- {name}: IQM {s['iqm']:.3f} [{low:.3f}, {high:.3f}] {verdict}"
+                f"{_feasibility_caveat(s, rows[best])}."
+            )
         lines.append("")
     lines += ["## Training cost, and the learning curves at equal cost", ""]
     cost = []
@@ -1056,6 +1059,18 @@ def best_baseline(rows: Mapping[str, Mapping[str, Any]], policies: Sequence[str]
     with the highest IQM: what a learned policy's claim is stated against."""
     names = BASELINE_ROWS + tuple(f"{p} untrained" for p in policies)
     return max((k for k in names if k in rows), key=lambda k: rows[k]["iqm"])
+
+
+def _feasibility_caveat(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
+    """What the score hides when a row is ahead on it: its infeasible designs (an IQM trims a
+    quarter of the runs × engines at each end, so some infeasible designs do not count)."""
+    share, other = row["feasible_share"], baseline["feasible_share"]
+    if not row["ci"][0] > baseline["ci"][1] or share >= other:
+        return ""
+    return (
+        f", but only {100 * share:.0f} % of its designs are feasible (the baseline's "
+        f"{100 * other:.0f} %), so it is no design one could use in its place"
+    )
 
 
 def _verdict(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
@@ -1385,6 +1400,7 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                 "fixed_design_gap": _num(rows["nominal design"]["median_gap"]),
                 "best_baseline": best,
                 "best_baseline_iqm": rows[best]["iqm"],
+                "best_baseline_feasible": rows[best]["feasible_share"],
                 "cmaes": {
                     "budget": budget,
                     "iqm": rows[f"cmaes @{budget}"]["iqm"],
@@ -1445,7 +1461,10 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                 ]
             )
     beaten = [
-        f"{n} on `{r['family']}`/`{r['split']}`"
+        f"{n} on `{r['family']}`/`{r['split']}` (IQM {x['iqm']:.3f} [{x['ci'][0]:.3f}, "
+        f"{x['ci'][1]:.3f}] against the {r['best_baseline']}'s {r['best_baseline_iqm']:.3f}; "
+        f"{100 * x['feasible_share']:.0f} % of its designs feasible, against "
+        f"{100 * r['best_baseline_feasible']:.0f} %)"
         for r in records
         for n, x in r["learners"].items()
         if x["verdict"].startswith("beats")
@@ -1484,9 +1503,22 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
             detail,
         ).rstrip("\n"),
         "",
-        "**What is learned that no baseline reaches:** "
+        "**What is learned that no baseline reaches** (an interval above the best baseline's): "
         + (
-            "; ".join(beaten) + "."
+            "; ".join(beaten)
+            + "."
+            + (
+                " A win with fewer feasible designs than the baseline's is one on the score "
+                "only: the IQM trims a quarter of the runs × engines at each end, where the "
+                "infeasible designs sit, and such a network cannot stand in for the fixed design."
+                if any(
+                    x["verdict"].startswith("beats")
+                    and x["feasible_share"] < r["best_baseline_feasible"]
+                    for r in records
+                    for x in r["learners"].values()
+                )
+                else ""
+            )
             if beaten
             else "nothing. No learner's interval lies above the best one-evaluation baseline's on "
             "any family or split."
