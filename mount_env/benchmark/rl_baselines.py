@@ -1062,8 +1062,9 @@ def best_baseline(rows: Mapping[str, Mapping[str, Any]], policies: Sequence[str]
 
 
 def _feasibility_caveat(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
-    """What the score hides when a row is ahead on it: its infeasible designs (an IQM trims a
-    quarter of the runs × engines at each end, so some infeasible designs do not count)."""
+    """What the score hides when a row is ahead on it: its infeasible designs (q counts one by
+    its penalised value, so a slightly infeasible design scores about as well as a feasible one
+    of that value)."""
     share, other = row["feasible_share"], baseline["feasible_share"]
     if not row["ci"][0] > baseline["ci"][1] or share >= other:
         return ""
@@ -1509,8 +1510,9 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
             + "."
             + (
                 " A win with fewer feasible designs than the baseline's is one on the score "
-                "only: the IQM trims a quarter of the runs × engines at each end, where the "
-                "infeasible designs sit, and such a network cannot stand in for the fixed design."
+                "only: q counts an infeasible design by its penalised value, so a slightly "
+                "infeasible design can score well, and a network whose designs are not all "
+                "feasible cannot stand in for a fixed design that is feasible on every engine."
                 if any(
                     x["verdict"].startswith("beats")
                     and x["feasible_share"] < r["best_baseline_feasible"]
