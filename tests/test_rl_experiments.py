@@ -169,6 +169,14 @@ def test_amortized_end_to_end(tmp_path: Path) -> None:
         assert _close(-reward, row["policies"]["ppo"]["penalized"])
     assert len(_lines(out / "runs.jsonl")) == 2 * 2 * 2  # engines × baselines × seeds
     assert results["summary"]["ppo"]["training_evaluations"] >= 128
+    # no amortisation is claimed for a policy with an infeasible design (issue 21)
+    report = (out / "results.md").read_text()
+    for name, summary in results["summary"].items():
+        [line] = [x for x in report.splitlines() if x.startswith(f"| {name} |")]
+        if summary["feasible_share"] < 1 and math.isfinite(summary["amortisation"]):
+            assert "no claim (infeasible designs)" in line, line
+        if summary["feasible_share"] == 1:
+            assert "no claim" not in line, line
 
     # a rerun loads the policies and skips every stored run: same store, same results
     store_before = (out / "runs.jsonl").read_bytes()
@@ -715,6 +723,23 @@ def test_the_committed_results_re_evaluate():
     refined = json.loads(refinement.read_text(encoding="utf-8"))
     problem = problems.get(refined["problem"])
     _check_design_entries(refined, lambda entry: problem)
+
+
+@given(
+    st.floats(1.0, 1e6) | st.just(math.inf),
+    st.booleans(),
+    st.booleans(),
+)
+def test_amortisation_is_claimed_only_for_feasible_policies(value, upper, feasible) -> None:
+    from mount_env.benchmark._policy_experiments import amortisation_text
+
+    text = amortisation_text(value, upper, "engines", all_feasible=feasible)
+    if math.isinf(value):
+        assert text == "never"  # a negative statement holds for any policy
+    elif not feasible:
+        assert text == "no claim (infeasible designs)"
+    else:
+        assert text == ("< " if upper else "") + f"{value:.0f} engines"
 
 
 @given(

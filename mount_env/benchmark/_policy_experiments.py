@@ -922,10 +922,16 @@ def median_runs_by_budget(
 # --- what both reports show -----------------------------------------------------------------------
 
 
-def amortisation_text(value: float, upper_bound: bool, unit: str) -> str:
-    """``never``, or the instances after which training pays off (``< N`` for a bound)."""
+def amortisation_text(
+    value: float, upper_bound: bool, unit: str, *, all_feasible: bool = True
+) -> str:
+    """``never``, or the instances after which training pays off (``< N`` for a bound). A
+    policy with an infeasible design gets no such claim (issue 21): its break-even compares an
+    unusable design. "never" stays: a negative statement holds for it too."""
     if not math.isfinite(value):
         return "never"
+    if not all_feasible:
+        return "no claim (infeasible designs)"
     return ("< " if upper_bound else "") + f"{value:.0f} {unit}"
 
 

@@ -830,7 +830,12 @@ def write_report(
         amort_text = (
             "—"
             if amort is None
-            else amortisation_text(amort, s["amortisation_is_upper_bound"], "engines")
+            else amortisation_text(
+                amort,
+                s["amortisation_is_upper_bound"],
+                "engines",
+                all_feasible=s["feasible_share"] == 1.0,
+            )
         )
         rows.append(
             [

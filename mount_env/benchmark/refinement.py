@@ -648,7 +648,10 @@ def write_report(
         for b in settings.baselines:
             be = s["break_even"][b]
             upper = be["amortisation_is_upper_bound"]
-            row.append(amortisation_text(be["amortisation"], upper, "starts"))
+            feasible = s["feasible_share"] == 1.0  # the final designs', which are compared
+            row.append(
+                amortisation_text(be["amortisation"], upper, "starts", all_feasible=feasible)
+            )
         row += [str(s["training_evaluations"]), training_time_text(s)]
         rows.append(row)
     lines += [simple_markdown_table(headers, rows)]
