@@ -25,8 +25,10 @@
 #   mount_env.sb3, one batched evaluation of all 16 per step, giving the same observations,
 #   rewards, dones and infos for the same seeds (and the same monitor.csv record), only faster
 #   (benchmarks/bench_zoo.py). Delete the line to train on rl-zoo3's DummyVecEnv.
-# - n_timesteps 1e5: enough to beat random designs clearly; the project's experiments train longer
-#   (experiments/amortized.py, experiments/refinement.py).
+# - n_timesteps 1e5. The family studies of experiments/rl_baselines.py train the
+#   EngineMountRandomized-v0 entry as it is, and it learns nothing measurable there (its designs
+#   score like the untrained network's: results/rl-baselines); the one-seed
+#   experiments/amortized.py and experiments/refinement.py train longer with their own settings.
 
 # One design per episode (a contextual bandit): gamma and gae_lambda play no role, since every
 # episode ends after one step. learning_rate 1e-3 (as the README's SB3 example): with seed 0, the
