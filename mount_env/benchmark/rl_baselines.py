@@ -163,6 +163,9 @@ def family_out(family: str) -> Path:
 
 
 DEFAULT_OUT = family_out(PROBLEM)
+TABLE_OUT = default_out("rl-baselines")
+"""The default ``--out`` of ``--table`` (git-ignored; the committed results/rl-baselines needs
+``--update``)."""
 
 
 def _default_steps() -> dict[str, int]:
@@ -1293,6 +1296,13 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     add_update_flag(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     parser.add_argument(
+        "--table",
+        metavar="DIR,DIR",
+        help="no training and no search: gather the family studies in these folders (e.g. "
+        "results/amortized,results/amortized-cars) into the RL baseline table in OUT (default "
+        f"{TABLE_OUT}); takes only --out and --update",
+    )
+    parser.add_argument(
         "--verify",
         action="store_true",
         help="no training and no search: re-evaluate every design of OUT/results.json, "
@@ -1330,10 +1340,6 @@ def _settings_of_flags(args: argparse.Namespace, out: Path) -> RLBaselineSetting
 
 
 # --- --table: the RL baseline table over families -----------------------------------------------
-
-TABLE_OUT = default_out("rl-baselines")
-"""The default ``--out`` of ``--table`` (git-ignored; the committed results/rl-baselines needs
-``--update``)."""
 
 
 def _num(value: Any) -> float:
@@ -1545,9 +1551,9 @@ def table_main(args: Sequence[str]) -> int:
 
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # type: ignore[override]
-            raise ValueError(f"--table: {message}")
+            raise ValueError(f"--table takes only --out and --update: {message}")
 
-    parser = Parser(prog="experiments/rl_baselines.py --table")
+    parser = Parser(prog="experiments/rl_baselines.py --table", add_help=False)
     parser.add_argument("--table", required=True, help="comma-separated family-study folders")
     parser.add_argument("--out", default=None)
     parser.add_argument("--no-progress", action="store_true", help="accepted; nothing to show")
@@ -1730,7 +1736,8 @@ def main(argv: list[str] | None = None) -> int:
     from ._policy_experiments import verify_main
 
     args = list(sys.argv[1:] if argv is None else argv)
-    if any(a == "--table" or a.startswith("--table=") for a in args):
+    wants_help = bool({"-h", "--help"} & set(args))
+    if not wants_help and any(a == "--table" or a.startswith("--table=") for a in args):
         return table_main(args)
     if "--verify" in args:
         return verify_main(args, DEFAULT_OUT, verify)
