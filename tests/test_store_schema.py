@@ -145,6 +145,19 @@ def test_a_store_without_a_schema_checks_the_key_only(tmp_path):
     assert path.read_text() == '{"key": "b", "v": 1}\n'
 
 
+def test_read_finds_what_load_would_keep_and_set_aside_without_changing_the_file(tmp_path):
+    path = tmp_path / "runs.jsonl"
+    text = '{"key": ["a"]}\n{"key": "b", "v": 1}\n[1, 2]\n{"key": "c"'  # the last line torn
+    path.write_text(text)
+    store = RunStore(path)
+    records, bad = store.read()
+    assert records == {"b": {"key": "b", "v": 1}}
+    assert [number for number, _ in bad] == [1, 3, 4] and "torn" in bad[-1][1]
+    assert path.read_text() == text and not store.rejected_path.exists()
+    assert store.load() == records and store.dropped_lines == [1, 3, 4]  # load agrees, then repairs
+    assert RunStore(tmp_path / "none.jsonl").read() == ({}, [])
+
+
 def test_a_deeply_nested_line_is_set_aside_not_a_crash(finished, tmp_path):
     finished_out, _ = finished
     out = tmp_path / "cmp"

@@ -278,7 +278,7 @@ class _Family:
     """The two attributes :func:`.amortized.held_out` reads of its settings."""
 
     ranges: EngineRanges
-    members: tuple[str, ...] = (PROBLEM,)
+    members: tuple[str, ...]
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -895,12 +895,6 @@ def analyse(
 BASELINE_ROWS = ("centre", "nominal design", "random @1")
 
 
-def physics_policy_lr() -> float:
-    from .physics_policy import DEFAULT_LR
-
-    return float(DEFAULT_LR)
-
-
 def _pct(x: float) -> str:
     if math.isinf(x):
         return "∞"
@@ -925,6 +919,8 @@ def _amortisation(train: int, even: float, budget: int) -> str:
 
 
 def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> str:
+    from .physics_policy import DEFAULT_LR
+
     budget = settings.reference_budget
     lines = [
         "# RL against its baselines on engines whose optimum moves",
@@ -964,7 +960,7 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         f'(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}), `reward="log"`; '
         f"physics: a network trained through the physics gradient, {settings.physics_evaluations} "
         "simulator calls (SAC's), Adam with its rate decaying from "
-        f"{physics_policy_lr():g} to {PHYSICS_LR_FINAL:g} on a cosine",
+        f"{DEFAULT_LR:g} to {PHYSICS_LR_FINAL:g} on a cosine",
         "",
     ]
     for split, data in results["splits"].items():
@@ -1069,7 +1065,7 @@ def _feasibility_caveat(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> 
     its penalised value, so a slightly infeasible design scores about as well as a feasible one
     of that value)."""
     share, other = row["feasible_share"], baseline["feasible_share"]
-    if not row["ci"][0] > baseline["ci"][1] or share >= other:
+    if _side(row, baseline) != "above" or share >= other:
         return ""
     return (
         f", but only {100 * share:.0f} % of its designs are feasible (the baseline's "
@@ -1077,13 +1073,30 @@ def _feasibility_caveat(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> 
     )
 
 
-def _verdict(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
+VERDICTS = {
+    "above": "beats it (interval above)",
+    "below": "is beaten by it (interval below)",
+    "overlapping": "is not distinguishable from it (intervals overlap)",
+}
+"""A row's interval against the best baseline's, and how a report says it."""
+
+
+def _side(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
     low, high = row["ci"]
     if low > baseline["ci"][1]:
-        return "beats it (interval above)"
+        return "above"
     if high < baseline["ci"][0]:
-        return "is beaten by it (interval below)"
-    return "is not distinguishable from it (intervals overlap)"
+        return "below"
+    return "overlapping"
+
+
+def _verdict(row: Mapping[str, Any], baseline: Mapping[str, Any]) -> str:
+    return VERDICTS[_side(row, baseline)]
+
+
+def _position(verdict: str) -> str:
+    """The side a stored verdict (a value of :data:`VERDICTS`) names."""
+    return next(side for side, text in VERDICTS.items() if text == verdict)
 
 
 def curve_at(curve: Sequence[Mapping[str, float]], key: str, x: float) -> Mapping[str, float]:
@@ -1355,12 +1368,6 @@ def _ci_text(row: Mapping[str, Any]) -> str:
     return f"{row['iqm']:.3f} [{row['ci'][0]:.3f}, {row['ci'][1]:.3f}]"
 
 
-def _position(verdict: str) -> str:
-    return {"beats": "above", "is beaten": "below"}.get(
-        verdict.split(" it ")[0].rsplit(" by", 1)[0], "overlapping"
-    )
-
-
 def _link(target: Path, out: Path | None) -> str:
     import os
 
@@ -1474,7 +1481,7 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
         f"{100 * r['best_baseline_feasible']:.0f} %)"
         for r in records
         for n, x in r["learners"].items()
-        if x["verdict"].startswith("beats")
+        if _position(x["verdict"]) == "above"
     ]
     lines = [
         "# The RL baseline table",
@@ -1520,7 +1527,7 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                 "infeasible design can score well, and a network whose designs are not all "
                 "feasible cannot stand in for a fixed design that is feasible on every engine."
                 if any(
-                    x["verdict"].startswith("beats")
+                    _position(x["verdict"]) == "above"
                     and x["feasible_share"] < r["best_baseline_feasible"]
                     for r in records
                     for x in r["learners"].values()
@@ -1602,28 +1609,6 @@ def _inf(value: Any) -> float:
     return math.inf if value == "inf" else float(value)
 
 
-def _read_store(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """The store's records, read only: a verify must not change a committed folder, so a line
-    that a run would set aside (torn, not JSON, failing :func:`_check_record`) is reported as a
-    difference instead."""
-    records, bad = [], []
-    if not path.is_file():
-        return records, [f"{path}: missing (the references' runs and polishes)"]
-    for number, line in enumerate(path.read_text("utf-8").splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-            if not isinstance(record, dict):
-                raise ValueError("not a JSON object")
-            _check_record(record)
-        except ValueError as error:
-            bad.append(f"{path.name} line {number}: {error}")
-            continue
-        records.append(record)
-    return records, bad
-
-
 def verify(folder: Path) -> tuple[bool, str]:
     """Re-check a committed result without training or searching: every stored design
     re-evaluates to its value (:data:`VALUE_RTOL`) and feasibility; every trained network of
@@ -1639,10 +1624,15 @@ def verify(folder: Path) -> tuple[bool, str]:
         split: engines(ranges, [base + i for i in range(settings.n_test)], settings.family)
         for split, (ranges, base) in SPLITS.items()
     }
-    stored_records, unreadable = _read_store(Path(folder) / "runs.jsonl")
-    polishes = [r for r in stored_records if r["kind"] == "polish"]
-    problems: list[str] = list(unreadable)
-    checks = len(unreadable)
+    # read only: a verify must not change a committed folder, so a line a run would set aside
+    # (torn, not JSON, failing _check_record) is a difference here
+    store = RunStore(Path(folder) / "runs.jsonl", validate=_check_record)
+    stored_records, bad = store.read()
+    polishes = [r for r in stored_records.values() if r["kind"] == "polish"]
+    problems = [f"{store.path.name} line {number}: {reason}" for number, reason in bad]
+    if not store.path.is_file():
+        problems.append(f"{store.path}: missing (the references' runs and polishes)")
+    checks = len(problems)
     # the bootstrap resamples with a fixed seed: the same bits on the versions that made it; on
     # others (numpy's generator or SciPy's bootstrap changed) its Monte-Carlo error, about 0.005
     # at 2000 resamples of these scores, is what the interval may move by

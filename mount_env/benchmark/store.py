@@ -154,21 +154,17 @@ class RunStore:
                 return None, f"not a valid record ({type(error).__name__}: {error})"
         return record, ""
 
-    def load(self) -> dict[str, dict[str, Any]]:
-        """Every valid record by key (the first of any duplicates).
-
-        Torn, corrupt and invalid lines are set aside (appended to :attr:`rejected_path` with
-        their line number and reason, and removed from the store), and listed in
-        :attr:`rejected`; the caller redoes their runs. Never raises on the file's content.
-        """
-        self.dropped_lines, self.rejected = [], []
-        if not self.path.exists():
-            return {}
-        raw = self.path.read_bytes()
+    def _scan(
+        self,
+    ) -> tuple[dict[str, dict[str, Any]], list[bytes], list[tuple[int, str, bytes]]]:
+        """The valid records by key (the first of any duplicates), the good lines, and the
+        bad ones as (line number, reason, text); the file is only read."""
         records: dict[str, dict[str, Any]] = {}
         good: list[bytes] = []
         bad: list[tuple[int, str, bytes]] = []
-        lines = raw.split(b"\n")
+        if not self.path.exists():
+            return records, good, bad
+        lines = self.path.read_bytes().split(b"\n")
         for number, line in enumerate(lines[:-1], start=1):
             if not line.strip():
                 continue
@@ -181,6 +177,24 @@ class RunStore:
         if lines[-1].strip():  # the text after the last newline is a torn write
             reason = "torn last line (no newline: the writer was killed)"
             bad.append((len(lines), reason, lines[-1]))
+        return records, good, bad
+
+    def read(self) -> tuple[dict[str, dict[str, Any]], list[tuple[int, str]]]:
+        """Every valid record by key, and (line number, reason) for each line :meth:`load`
+        would set aside, without changing the file: for checking a store one must not alter,
+        such as a committed result's."""
+        records, _, bad = self._scan()
+        return records, [(number, reason) for number, reason, _ in bad]
+
+    def load(self) -> dict[str, dict[str, Any]]:
+        """Every valid record by key (the first of any duplicates).
+
+        Torn, corrupt and invalid lines are set aside (appended to :attr:`rejected_path` with
+        their line number and reason, and removed from the store), and listed in
+        :attr:`rejected`; the caller redoes their runs. Never raises on the file's content.
+        """
+        self.dropped_lines, self.rejected = [], []
+        records, good, bad = self._scan()
         if bad:
             self.rejected = [(number, reason) for number, reason, _ in bad]
             self.dropped_lines = [number for number, _, _ in bad]
