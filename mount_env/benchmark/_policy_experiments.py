@@ -790,6 +790,23 @@ def run_fields(settings: Any) -> dict[str, Any]:
     }
 
 
+def run_fields_of(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings' arguments that :func:`run_fields` and ``reward`` stored in a results.json,
+    read back (tuples again) for a committed result's ``--verify`` and ``--rerender``. The
+    budgets are left to each experiment: refinement's settings take them as multiples of K."""
+    return {
+        "algorithms": tuple(stored["algorithms"]),
+        "train_steps": stored["train_steps"],
+        "algorithm_options": stored["algorithm_options"],
+        "n_envs": stored["n_envs"],
+        "train_seed": stored["train_seed"],
+        "test_seeds": tuple(stored["test_seeds"]),
+        "baselines": tuple(stored["baselines"]),
+        "baseline_seeds": tuple(stored["baseline_seeds"]),
+        "reward": stored["reward"],
+    }
+
+
 # --- what both experiments run --------------------------------------------------------------------
 
 
