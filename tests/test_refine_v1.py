@@ -14,6 +14,7 @@ from gymnasium.vector import AutoresetMode
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from test_envs import _unbatch  # the vector infos' sub-environment i, as test_envs reads them
 
 import mount_env  # noqa: F401  (registers the environments)
 from mount_env import problems
@@ -181,18 +182,6 @@ def test_vector_twin_gets_max_episode_steps_from_gymnasium_and_refuses_a_shorter
     for bad in (0, 2.5, True, "20"):
         with pytest.raises(ValueError, match="max_episode_steps"):
             EngineMountRefineV1VectorEnv(2, max_episode_steps=bad)
-
-
-def _unbatch(infos: dict, i: int) -> dict:
-    out = {}
-    for key, value in infos.items():
-        if key.startswith("_") or key in ("final_obs", "final_info") or not infos[f"_{key}"][i]:
-            continue
-        if isinstance(value, dict):
-            out[key] = _unbatch(value, i)
-        else:
-            out[key] = value[i].item() if value.ndim == 1 else value[i]
-    return out
 
 
 def _assert_same_info(a: dict, b: dict) -> None:

@@ -31,6 +31,9 @@ from ._core import (
 
 __all__ = ["EngineMountRefineEnv", "EngineMountRefineVectorEnv"]
 
+DEFAULT_MAX_STEPS = 20
+"""The default ``max_steps`` (the episode's horizon) of EngineMountRefine-v0 and -v1."""
+
 
 def _check_refine_args(max_steps: Any, max_step: Any) -> None:
     if isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 1:
@@ -164,7 +167,7 @@ class EngineMountRefineEnv(MountEnvBase):
         self,
         engine: EngineSpec | None = None,
         design_space: DesignSpace | None = None,
-        max_steps: int = 20,
+        max_steps: int = DEFAULT_MAX_STEPS,
         max_step: float = 0.1,
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,
@@ -248,7 +251,7 @@ class EngineMountRefineVectorEnv(MountVectorEnvBase):
         num_envs: int = 1,
         engine: EngineSpec | None = None,
         design_space: DesignSpace | None = None,
-        max_steps: int = 20,
+        max_steps: int = DEFAULT_MAX_STEPS,
         max_step: float = 0.1,
         render_mode: str | None = None,
         reward_weights: Mapping[str, float] | None = None,

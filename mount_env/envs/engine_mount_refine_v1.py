@@ -15,6 +15,7 @@ from ..engine import EngineSpec
 from ..problems import Problem
 from ._core import CONTEXT_FIELDS, merge_infos
 from .engine_mount_refine import (
+    DEFAULT_MAX_STEPS,
     EngineMountRefineEnv,
     EngineMountRefineVectorEnv,
     _observations,
@@ -22,8 +23,9 @@ from .engine_mount_refine import (
 
 __all__ = ["HORIZON", "EngineMountRefineV1Env", "EngineMountRefineV1VectorEnv"]
 
-HORIZON = 20
-"""The default ``max_steps`` of EngineMountRefine-v1 and its registered ``max_episode_steps``."""
+HORIZON = DEFAULT_MAX_STEPS
+"""The default ``max_steps`` of EngineMountRefine-v1 (v0's) and its registered
+``max_episode_steps``."""
 
 
 def _observation_space(design_space: DesignSpace, n_constraints: int) -> spaces.Box:
@@ -168,20 +170,7 @@ class EngineMountRefineV1Env(EngineMountRefineEnv):
     * v0: Initial version.
     """
 
-    def __init__(
-        self,
-        engine: EngineSpec | None = None,
-        design_space: DesignSpace | None = None,
-        max_steps: int = HORIZON,
-        max_step: float = 0.1,
-        render_mode: str | None = None,
-        reward_weights: Mapping[str, float] | None = None,
-        problem: str | Problem | None = None,
-        reward: str = "value",
-    ) -> None:
-        super().__init__(
-            engine, design_space, max_steps, max_step, render_mode, reward_weights, problem, reward
-        )
+    # __init__ is v0's: the same arguments, max_steps defaulting to HORIZON
 
     @staticmethod
     def _observation_space_of(problem: Problem) -> spaces.Box:
