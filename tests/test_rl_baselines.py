@@ -92,15 +92,31 @@ def test_the_zoo_hyperparameters_are_the_shipped_files(algorithm):
     path = Path(rb.__file__).parents[1] / "hyperparams" / f"{algorithm}.yml"
     entry = yaml.safe_load(path.read_text())[rb.ENV_ID]
     read = rb.zoo_hyperparameters(algorithm)
-    # rl-zoo3 evaluates the policy_kwargs string; the literal reader must give the same dict
-    assert read["policy_kwargs"] == eval(entry.pop("policy_kwargs"), {"dict": dict})
+    # rl-zoo3 evaluates the policy_kwargs string (with torch's nn in scope); the literal reader
+    # must give the same dict, and sb3_kwargs the same classes
+    from torch import nn
+
+    evaluated = eval(entry.pop("policy_kwargs"), {"dict": dict, "nn": nn})
+    assert rb.sb3_kwargs(read["policy_kwargs"]) == evaluated
     assert {k: v for k, v in read.items() if k != "policy_kwargs"} == entry
 
 
-@pytest.mark.parametrize("text", ["__import__('os')", "dict(a=open('x'))", "[1, 2]", "dict(1)"])
+@pytest.mark.parametrize(
+    "text",
+    ["__import__('os')", "dict(a=open('x'))", "[1, 2]", "dict(1)", "dict(a=nn.Module)", "dict("],
+)
 def test_policy_kwargs_that_are_not_a_literal_dict_call_are_refused(text):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="policy_kwargs must be a dict"):
         rb._literal_dict_call(text)
+
+
+def test_nested_dicts_and_activations_read_as_rl_zoo3_evaluates_them():
+    from torch import nn
+
+    text = "dict(net_arch=dict(pi=[64], vf=[64, 64]), activation_fn=nn.ReLU, log_std_init=-1.0)"
+    read = rb._literal_dict_call(text)
+    assert read["activation_fn"] == "nn.ReLU"  # JSON in a policy's identity
+    assert rb.sb3_kwargs(read) == eval(text, {"dict": dict, "nn": nn})
 
 
 def test_the_ood_ranges_lie_outside_the_training_ranges_and_the_seeds_are_disjoint():

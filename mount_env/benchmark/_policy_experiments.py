@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..problems import Problem
+from ..training_signal import check_signal
 from . import provenance
 from .jobs import out_path, result_provenance
 from .outputs import add_update_flag, resolve_out
@@ -473,6 +474,16 @@ def train_or_load(
         if reward == "log":
             venv = _log_reward(venv)
         model = _build_model(algorithm, venv, seed, options, steps)
+        twin = make_venv()
+        try:  # on a twin: the rollout of the check must not step the training environment
+            check_signal(
+                _log_reward(twin) if reward == "log" else twin,
+                int(options.get("n_steps", 64)),
+                seed,
+                what=f"{algorithm} of {folder} (reward {reward!r})",
+            )
+        finally:
+            twin.close()
         wall, cpu = time.perf_counter(), time.process_time()
         model.learn(total_timesteps=int(steps))
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu

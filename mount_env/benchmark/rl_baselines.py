@@ -26,9 +26,13 @@ committed ``results/amortized`` (``--family i4-car``) and ``results/amortized-ca
   (the seeded network before any step). A learned policy's claim is stated against the best of
   them.
 - **Learned designs**: PPO and SAC with the shipped rl-zoo3 hyperparameters
-  (``mount_env/hyperparams/{ppo,sac}.yml``, the ``EngineMountRandomized-v0`` entries), trained on
-  ``reward="log"``; and a network trained through the physics gradient
-  (:mod:`.physics_policy`) at SAC's number of simulator calls. Five training seeds each.
+  (``mount_env/hyperparams/{ppo,sac}.yml``, the ``EngineMountRandomized-v0`` entries, tuned by
+  ``experiments/tune_rl.py``), trained on the reward and normalisation those entries name, after
+  :mod:`mount_env.training_signal` has checked one rollout of the untrained model on a twin of
+  the training environment (the run refuses constant or clipped rewards); scored on their
+  deterministic action, with a ``(sampled)`` row of sampled actions beside it; and a network
+  trained through the physics gradient (:mod:`.physics_policy`) at SAC's number of simulator
+  calls. Five training seeds each.
 - **Statistics**: per (run, engine) the score q = reference / penalised value (1 at the reference,
   ½ for twice its peak; an infeasible design's large penalised value gives a small q). The
   interquartile mean (rliable's ``aggregate_iqm``) over runs × engines, with a 95 % stratified
@@ -333,13 +337,57 @@ def zoo_hyperparameters(algorithm: str) -> dict[str, Any]:
     return entry
 
 
+ACTIVATIONS: tuple[str, ...] = ("Tanh", "ReLU", "ELU", "LeakyReLU")
+"""The ``nn.<name>`` activation classes a zoo file's ``policy_kwargs`` may name (rl-zoo3's
+optuna samplers choose among these)."""
+
+
 def _literal_dict_call(text: str) -> dict[str, Any]:
-    node = ast.parse(text, mode="eval").body
-    if not (
-        isinstance(node, ast.Call) and getattr(node.func, "id", None) == "dict" and not node.args
-    ):
-        raise ValueError(f"policy_kwargs must be a dict(key=literal, ...) call, got {text!r}")
-    return {kw.arg: ast.literal_eval(kw.value) for kw in node.keywords if kw.arg}
+    """``dict(key=value, ...)`` of literals, nested ``dict(...)`` calls and ``nn.<activation>``
+    (kept as the string ``"nn.<name>"``, so that the identity stays JSON; :func:`sb3_kwargs`
+    makes it the class): the subset of Python that the zoo files use, read without ``eval``."""
+
+    def value(node: ast.AST) -> Any:
+        if isinstance(node, ast.Call):
+            return call(node)
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id == "nn"
+            and node.attr in ACTIVATIONS
+        ):
+            return f"nn.{node.attr}"
+        if isinstance(node, ast.List | ast.Tuple):
+            return [value(x) for x in node.elts]
+        return ast.literal_eval(node)
+
+    def call(node: ast.AST) -> dict[str, Any]:
+        if not (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "id", None) == "dict"
+            and not node.args
+            and all(kw.arg for kw in node.keywords)
+        ):
+            raise ValueError(f"policy_kwargs must be a dict(key=literal, ...) call, got {text!r}")
+        return {str(kw.arg): value(kw.value) for kw in node.keywords}
+
+    try:
+        return call(ast.parse(text, mode="eval").body)
+    except (SyntaxError, ValueError) as error:
+        raise ValueError(
+            f"policy_kwargs must be a dict(key=literal, ...) call, got {text!r}"
+        ) from error
+
+
+def sb3_kwargs(policy_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``policy_kwargs`` for SB3: ``"nn.<name>"`` made the torch class."""
+    from torch import nn
+
+    out = dict(policy_kwargs)
+    name = out.get("activation_fn")
+    if isinstance(name, str) and name.startswith("nn."):
+        out["activation_fn"] = getattr(nn, name[3:])
+    return out
 
 
 # --- learning curves ------------------------------------------------------------------------------
@@ -371,6 +419,39 @@ def _sb3_predict(model: Any, observations: np.ndarray) -> np.ndarray:
     return np.asarray(actions, dtype=np.float64)
 
 
+STOCHASTIC_SAMPLES = 4
+"""Sampled actions per (seed, engine) of an SB3 policy's stochastic row: PPO and SAC train on
+the rewards of sampled actions, so the table scores those too, beside the deterministic action
+(the Gaussian's mean, or SAC's squashed mean) that the learner rows use."""
+
+
+def _sb3_samples(model: Any, observations: np.ndarray, seed: int) -> np.ndarray:
+    """:data:`STOCHASTIC_SAMPLES` sampled actions (k, n, d) per observation, from torch's
+    generator seeded with ``seed`` (the caller's random states are kept)."""
+    import torch
+
+    obs = np.asarray(observations, dtype=np.float32)
+    with _quiet_torch():
+        torch.manual_seed(int(seed))
+        draws = [model.predict(obs, deterministic=False)[0] for _ in range(STOCHASTIC_SAMPLES)]
+    return np.asarray(draws, dtype=np.float64)
+
+
+def _stochastic_actions(
+    model: Any, tests: Mapping[str, Sequence[Any]], seed: int
+) -> dict[str, list[list[list[float]]]]:
+    return {
+        split: _sb3_samples(model, np.stack([h.observation for h in held]), seed).tolist()
+        for split, held in tests.items()
+    }
+
+
+def zoo_reward(hyper: Mapping[str, Any]) -> str:
+    """The reward scale of a zoo entry: its ``env_kwargs`` ``reward`` (the env's default
+    ``"value"`` without one)."""
+    return str((hyper.get("env_kwargs") or {}).get("reward", "value"))
+
+
 def _policy_files(out: Path, name: str, identity: Mapping[str, Any], seed: int) -> Path:
     return out / "policies" / f"{name}-seed{seed}-{_hash(_jsonable(identity))[:12]}"
 
@@ -394,6 +475,7 @@ def train_sb3(
 
     steps = settings.train_steps[algorithm]
     hyper = zoo_hyperparameters(algorithm)
+    reward = zoo_reward(hyper)
     # a JSON copy: SB3 adds keys to the policy_kwargs it is given (use_sde), and the identity
     # must stay what the files say
     identity = _jsonable(
@@ -402,7 +484,7 @@ def train_sb3(
             "algorithm": algorithm,
             "hyperparameters": hyper,
             "steps": steps,
-            "reward": "log",
+            "reward": reward,
             "n_validation": settings.n_validation,
             "curve_points": settings.curve_points,
         }
@@ -416,16 +498,19 @@ def train_sb3(
             with _quiet_torch():
                 model = cls.load(zip_path, device="cpu")
             actions = _test_actions(lambda o: _sb3_predict(model, o), tests)
-            return {**meta, "actions": actions, "loaded": True}
+            sampled = _stochastic_actions(model, tests, seed)
+            return {**meta, "actions": actions, "stochastic_actions": sampled, "loaded": True}
     if load_only or validation is None:
         raise ValueError(f"no saved {algorithm} policy of seed {seed} trained on these settings")
     rest = json.loads(json.dumps(hyper))
     n_envs = int(rest.pop("n_envs"))
     rest.pop("n_timesteps", None)
-    rest.pop("env_kwargs", None)
+    rest.pop("env_kwargs", None)  # the family's arguments below, with the entry's reward
     rest.pop("vec_env_wrapper", None)  # make_vec_env below is that batched adapter already
     normalize = rest.pop("normalize", None)
     policy = rest.pop("policy")
+    if "policy_kwargs" in rest:
+        rest["policy_kwargs"] = sb3_kwargs(rest["policy_kwargs"])
     if algorithm == "sac":
         rest["buffer_size"] = min(int(rest.get("buffer_size", steps)), steps)
         rest["learning_starts"] = min(int(rest.get("learning_starts", 100)), steps)
@@ -450,14 +535,18 @@ def train_sb3(
                 )
             return True
 
+    def make_venv() -> Any:
+        venv = make_vec_env(
+            ENV_ID, n_envs, seed=seed, reward=reward, **settings.env_kwargs(TRAIN_RANGES)
+        )
+        return VecNormalize(venv, **dict(normalize)) if normalize else venv
+
     _say(settings, f"train {algorithm} seed {seed}: {steps} steps …")
     with _quiet_torch():
-        venv = make_vec_env(
-            ENV_ID, n_envs, seed=seed, reward="log", **settings.env_kwargs(TRAIN_RANGES)
-        )
-        if normalize:
-            venv = VecNormalize(venv, **dict(normalize))
+        venv = make_venv()
         model = cls(policy, venv, seed=int(seed), device="cpu", verbose=0, **rest)
+    signal = _checked_signal(model, make_venv, seed, int(rest.get("n_steps", 64)), algorithm)
+    _say(settings, f"train {algorithm} seed {seed}: training signal {signal.summary()}")
     untrained = _test_actions(lambda o: _sb3_predict(model, o), tests)
     start = validation.score(_sb3_predict(model, validation.observations))
     curve.append({"evaluations": 0, "wall_time_s": 0.0, **start})
@@ -473,13 +562,40 @@ def train_sb3(
         "cpu_time_s": cpu,
         "curve": curve,
         "untrained_actions": untrained,
+        "signal": dataclasses.asdict(signal),
     }
     zip_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(zip_path) as tmp, _quiet_torch():
         model.save(tmp, exclude=["env"])
     atomic_write_text(meta_path, json.dumps(meta) + "\n")
     actions = _test_actions(lambda o: _sb3_predict(model, o), tests)
-    return {**meta, "actions": actions, "loaded": False}
+    sampled = _stochastic_actions(model, tests, seed)
+    return {**meta, "actions": actions, "stochastic_actions": sampled, "loaded": False}
+
+
+def _checked_signal(
+    model: Any, make_venv: Callable[[], Any], seed: int, steps: int, algorithm: str
+) -> Any:
+    """One rollout of the untrained model's sampled actions on a twin of its training
+    environment (every wrapper included): :class:`~mount_env.training_signal.SignalError`
+    before any training when the rewards it would learn from are constant or clipped. Torch's
+    generator is forked, so the check changes nothing of the training."""
+    import torch
+
+    from ..training_signal import check_signal
+
+    with _quiet_torch(), torch.random.fork_rng():
+        twin = make_venv()
+        try:
+            return check_signal(
+                twin,
+                steps,
+                seed,
+                lambda obs: model.predict(obs, deterministic=False)[0],
+                what=f"{algorithm} on {ENV_ID}",
+            )
+        finally:
+            twin.close()
 
 
 def _test_actions(
@@ -816,6 +932,13 @@ def analyse(
                 ]
                 for s in seeds
             ]
+            if all("stochastic_actions" in per_seed[s] for s in seeds):
+                # one run per (seed, sample): the actions the learner was rewarded for
+                rows[stochastic_row(name)] = [
+                    [_entry(h, action=a) for h, a in zip(held, draw, strict=True)]
+                    for s in seeds
+                    for draw in per_seed[s]["stochastic_actions"][split]
+                ]
         # the reference: the best feasible value any row or polish found on the engine
         reference, source = [], []
         for j, h in enumerate(held):
@@ -881,12 +1004,17 @@ def analyse(
         }
     results["policies"] = {
         name: {
-            str(s): {k: v for k, v in meta.items() if k not in ("actions", "untrained_actions")}
+            str(s): {k: v for k, v in meta.items() if not k.endswith("actions")}
             for s, meta in per_seed.items()
         }
         for name, per_seed in policies.items()
     }
     return results
+
+
+def stochastic_row(name: str) -> str:
+    """The row of a learner's sampled actions (:data:`STOCHASTIC_SAMPLES` per seed and engine)."""
+    return f"{name} (sampled)"
 
 
 # --- report -----------------------------------------------------------------------------------
@@ -957,9 +1085,10 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "run with an infeasible design; amortisation is claimed only when every break-even of "
         "every run is known",
         "- PPO and SAC: the shipped rl-zoo3 hyperparameters "
-        f'(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}), `reward="log"`; '
-        f"physics: a network trained through the physics gradient, {settings.physics_evaluations} "
-        "simulator calls (SAC's), Adam with its rate decaying from "
+        f"(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}); "
+        + _sb3_training_text(results)
+        + "; physics: a network trained through the physics gradient, "
+        f"{settings.physics_evaluations} simulator calls (SAC's), Adam with its rate decaying from "
         f"{DEFAULT_LR:g} to {PHYSICS_LR_FINAL:g} on a cosine",
         "",
     ]
@@ -1051,6 +1180,34 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         "",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _sb3_training_text(results: Mapping[str, Any]) -> str:
+    """How the SB3 learners were trained, read from their stored identities: the reward, the
+    reward normalisation and the training signal that :func:`_checked_signal` measured."""
+    parts = []
+    for name, per_seed in results["policies"].items():
+        if name == "physics" or not per_seed:
+            continue
+        metas = list(per_seed.values())
+        identity = metas[0]["identity"]
+        normalize = identity["hyperparameters"].get("normalize") or {}
+        scaled = "VecNormalize rewards" if normalize.get("norm_reward") else "raw rewards"
+        text = f'{name} on `reward="{identity["reward"]}"` ({scaled})'
+        signals = [m["signal"] for m in metas if "signal" in m]
+        if len(signals) == len(metas):
+            std = min(s["std"] for s in signals)
+            clipped = max(s["clipped_share"] for s in signals)
+            text += (
+                f", its first rollout's rewards std ≥ {std:.3g} and {100 * clipped:.0f} % "
+                "clipped over the seeds"
+            )
+        parts.append(text)
+    return (
+        "; ".join(parts)
+        + "; a learner's row scores its deterministic action (SB3's `predict(deterministic="
+        f"True)`), its `(sampled)` row {STOCHASTIC_SAMPLES} sampled actions per seed and engine"
+    )
 
 
 def best_baseline(rows: Mapping[str, Mapping[str, Any]], policies: Sequence[str]) -> str:
@@ -1435,6 +1592,14 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                     "break_even": even,
                     "verdict": _verdict(row, rows[best]),
                 }
+                sampled = rows.get(stochastic_row(name))
+                if sampled is not None:
+                    record["learners"][name]["sampled"] = {
+                        "runs": sampled["runs"],
+                        "iqm": sampled["iqm"],
+                        "ci": sampled["ci"],
+                        "feasible_share": sampled["feasible_share"],
+                    }
             records.append(record)
     if not records:
         raise ValueError("--table: give at least one folder")
@@ -1472,6 +1637,11 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                     _pct(x["median_gap"]),
                     _evals(x["break_even"], r["cmaes"]["budget"]),
                     f"interval {_position(x['verdict'])} {r['best_baseline']}'s",
+                    (
+                        f"{_ci_text(x['sampled'])} ({100 * x['sampled']['feasible_share']:.0f} %)"
+                        if "sampled" in x
+                        else "—"
+                    ),
                 ]
             )
     beaten = [
@@ -1487,10 +1657,10 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
         "# The RL baseline table",
         "",
         "Each family study (a folder below, made by `experiments/rl_baselines.py --family …`) "
-        'trains PPO and SAC (the shipped rl-zoo3 files, `reward="log"`) and a network '
-        "through the physics gradient, five seeds each, and scores every design on held-out "
-        "engines by q = reference / penalised value (1 = the engine's strong reference: "
-        "long CMA-ES and exact-gradient polishes). IQM over runs × engines with 95 % "
+        "trains PPO and SAC (the shipped rl-zoo3 files, each on the reward its entry names) "
+        "and a network through the physics gradient, five seeds each, and scores every design "
+        "on held-out engines by q = reference / penalised value (1 = the engine's strong "
+        "reference: long CMA-ES and exact-gradient polishes). IQM over runs × engines with 95 % "
         "stratified bootstrap intervals. The best baseline is the best of the one-evaluation "
         "designs: the box centre, the nominal best-known design applied unchanged, random "
         "search's first evaluation and each untrained network. The fixed-design gap (the "
@@ -1500,8 +1670,11 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
         "",
         "Per learner: the share of feasible designs, the median gap to the references, the "
         "median break-even (per-engine CMA-ES evaluations that match the design; `> B` a bound, "
-        "`—` when some design is infeasible, so no amortisation is claimed) and the verdict "
-        "against the best baseline (intervals apart or overlapping):",
+        "`—` when some design is infeasible, so no amortisation is claimed), the verdict "
+        "against the best baseline (intervals apart or overlapping), all of the deterministic "
+        "action (the network's mean, which the table above scores), and the score of "
+        f"{STOCHASTIC_SAMPLES} sampled actions per seed and engine (the actions PPO and SAC are "
+        "rewarded for in training):",
         "",
         simple_markdown_table(
             [
@@ -1513,6 +1686,7 @@ def family_table(folders: Sequence[Path], out: Path | None = None) -> tuple[str,
                 "median gap",
                 "break-even",
                 "against the best baseline",
+                "sampled actions: IQM of q [95 % CI] (feasible)",
             ],
             detail,
         ).rstrip("\n"),
@@ -1695,9 +1869,18 @@ def verify(folder: Path) -> tuple[bool, str]:
                 meta = train_sb3(settings, name, seed, None, tests, load_only=True)
             index = list(settings.train_seeds).index(seed)
             for split, d in data["splits"].items():
-                stored = d["rows"][name]["entries"][index]
-                for h, action, entry in zip(
-                    tests[split], meta["actions"][split], stored, strict=True
+                pairs = [(meta["actions"][split], d["rows"][name]["entries"][index])]
+                sampled = d["rows"].get(stochastic_row(name))
+                if sampled is not None:
+                    k = len(meta["stochastic_actions"][split])
+                    pairs += [
+                        (draw, sampled["entries"][index * k + i])
+                        for i, draw in enumerate(meta["stochastic_actions"][split])
+                    ]
+                for h, action, entry in (
+                    (h, a, e)
+                    for actions, stored in pairs
+                    for h, a, e in zip(tests[split], actions, stored, strict=True)
                 ):
                     again = evaluate_design(h.problem, h.design_of(np.asarray(action)))
                     check(

@@ -56,13 +56,12 @@ mount_env/EngineMount-v0:
 # One design per episode for a randomly drawn engine; the observation is the engine's context, so
 # the policy must map engines to designs: same settings as EngineMount-v0.
 mount_env/EngineMountRandomized-v0:
+  env_kwargs:
+    reward: normalized
   n_envs: 16
   n_timesteps: !!float 1e5
   policy: MlpPolicy
   vec_env_wrapper: mount_env.sb3.batched
-  normalize:
-    norm_obs: false
-    norm_reward: true
   n_steps: 64
   batch_size: 256
   n_epochs: 10

@@ -51,12 +51,11 @@ mount_env/EngineMount-v0:
 
 # One design per episode for a randomly drawn engine: same settings as EngineMount-v0.
 mount_env/EngineMountRandomized-v0:
+  env_kwargs:
+    reward: normalized
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
-  normalize:
-    norm_obs: false
-    norm_reward: true
   buffer_size: 30000
   learning_starts: 1000
   batch_size: 256

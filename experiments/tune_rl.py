@@ -1,0 +1,315 @@
+"""Tune PPO or SAC for an RL family with rl-zoo3's optuna search, in the open (issue 28).
+
+    python experiments/tune_rl.py --algo ppo [--family cars] [--trials 16] [--steps 50000]
+        [--evaluations 2] [--episodes 48] [--storage out/tune/ppo-cars.log] [--seed 0]
+    python experiments/tune_rl.py --algo ppo --report [--storage …] [--record results/rl-tuning]
+
+This is ``python -m rl_zoo3.train --optimize`` on ``EngineMountRandomized-v0`` with the family's
+environment arguments (its members, its training ranges, the reward of the shipped zoo entry) and
+the shipped ``mount_env/hyperparams/<algo>.yml`` as the defaults that every trial starts from:
+the script prints the exact rl-zoo3 command it runs. It changes three things, all printed:
+
+- **A cost cap.** rl-zoo3's samplers reach settings whose cost at this budget is out of scale
+  for two shared cores (PPO with 4-sample minibatches and 20 epochs makes >10⁵ gradient steps in
+  5·10⁴ environment steps; SAC with 2048-sample batches on a 400×300 network). A trial whose
+  gradient work exceeds :data:`CAPS` is pruned before it trains (optuna records it as pruned,
+  with its parameters), so the search spends its budget where a shipped setting can live.
+- **PPO's search space gains** ``log_std_init`` (:data:`LOG_STD_INIT`), and the untuned shipped
+  entry is the study's first trial (:data:`SHIPPED_START`).
+- **The training signal is checked first** (:func:`mount_env.training_signal.check_signal`): the
+  rollout rewards of the environment as the trials build it (the shipped ``normalize`` included)
+  must vary and be at most :data:`~mount_env.training_signal.MAX_CLIPPED_SHARE` clipped, or the
+  script refuses to tune.
+
+Trials are not seeded (rl-zoo3 builds every trial's model with ``seed=None``); ``--seed`` seeds
+the sampler. The study lives in an optuna journal (``--storage``, one JSON line per event), so a
+run interrupted by a session's end resumes: ``--trials`` counts the study's finished and pruned
+trials, not this process's. ``--report`` prints the study's trials and the best one's settings
+in the zoo file's keys; ``--report --record results/rl-tuning`` writes the committed tuning
+record there (a page per study and a copy of its journal).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from mount_env.benchmark.rl_baselines import ENV_ID, FAMILIES, TRAIN_RANGES
+from mount_env.envs import EngineRanges
+
+ALGORITHMS = ("ppo", "sac")
+
+CAPS: Mapping[str, int] = {"ppo": 10_000, "sac": 1_000_000}
+"""The cost cap of a trial at its budget: for PPO the number of minibatch gradient steps
+(n_epochs × minibatches per rollout × rollouts), for SAC the samples its gradient steps process
+(gradient steps × batch size). The shipped untuned PPO made 3 900 minibatch steps in 10⁵ steps.
+rl-zoo3's SAC sampler sets gradient_steps = train_freq, one gradient step per vector step, so
+15 000 steps on 4 sub-environments are 3 750 gradient steps and the cap admits batches up to 256
+(a first trial with 512-sample batches on the 400×300 network took over 5 minutes here)."""
+
+
+LOG_STD_INIT = (-3.0, 0.0)
+"""PPO's ``log_std_init``, added to rl-zoo3's PPO search space. rl-zoo3's sampler leaves it at
+SB3's 0 (σ = 1 in the [−1, 1] action box, most actions on its faces), and a first study in that
+space rewarded trials for barely moving: the best one (learning rate 1.9·10⁻⁵, two rollouts of
+32 768 steps) scored what the untrained network's box centre scores. The shipped starting point
+has −1 (σ ≈ 0.37)."""
+
+SHIPPED_START: Mapping[str, Mapping[str, Any]] = {
+    "ppo": {
+        "batch_size_pow": 8,
+        "n_steps_pow": 6,
+        "one_minus_gamma": 0.01,
+        "one_minus_gae_lambda": 0.05,
+        "learning_rate": 1e-3,
+        "ent_coef": 1e-8,
+        "clip_range": 0.2,
+        "n_epochs": 10,
+        "max_grad_norm": 0.5,
+        "net_arch": "small",
+        "activation_fn": "tanh",
+        "log_std_init": -1.0,
+    },
+}
+"""The untuned shipped entry in the sampler's parameters, enqueued as the study's first trial so
+that the search is measured against it (gamma and gae_lambda play no role in one-step episodes;
+ent_coef 0 is the sampler's floor, 1e-8). SAC's shipped entry (a gradient step per transition,
+4 per vector step) is past the cost cap, so it is not enqueued."""
+
+
+def family_env_kwargs(family: str, reward: str) -> dict[str, Any]:
+    """The environment arguments of a family's training engines, as rl-zoo3's ``--env-kwargs``
+    takes them (plain literals: the ranges as a mapping of :class:`EngineRanges` fields)."""
+    members = FAMILIES[family]
+    kwargs: dict[str, Any] = (
+        {"problem": members[0]} if len(members) == 1 else {"problems": list(members)}
+    )
+    kwargs["ranges"] = {name: tuple(getattr(TRAIN_RANGES, name)) for name in EngineRanges.names()}
+    kwargs["reward"] = reward
+    return kwargs
+
+
+def zoo_argv(args: argparse.Namespace, env_kwargs: Mapping[str, Any]) -> list[str]:
+    """The rl-zoo3 command line of this tuning run (without ``python -m rl_zoo3.train``)."""
+    argv = [
+        "--algo", args.algo,
+        "--env", ENV_ID,
+        "--gym-packages", "mount_env",
+        "--conf-file", f"mount_env.hyperparams.{args.algo}",
+        "-optimize",
+        "--max-total-trials", str(args.trials),
+        "--n-timesteps", str(args.steps),
+        "--n-evaluations", str(args.evaluations),
+        "--eval-episodes", str(args.episodes),
+        "--sampler", "tpe",
+        "--pruner", "median",
+        "--n-startup-trials", str(args.startup),
+        "--storage", str(args.storage),
+        "--study-name", args.study,
+        "--seed", str(args.seed),
+        "--device", "cpu",
+        "--no-optim-plots",
+        "-f", str(args.logs),
+        "--env-kwargs",
+    ]  # fmt: skip
+    argv += [f"{key}:{value!r}" for key, value in env_kwargs.items()]
+    return argv
+
+
+def trial_cost(algo: str, params: Mapping[str, Any], steps: int, n_envs: int) -> int:
+    """The gradient work :data:`CAPS` bounds, for rl-zoo3's converted trial parameters."""
+    if algo == "ppo":
+        rollout = int(params["n_steps"]) * n_envs
+        minibatches = math.ceil(rollout / int(params["batch_size"]))
+        return int(params["n_epochs"]) * minibatches * math.ceil(steps / rollout)
+    gradient_steps = (steps / n_envs) * int(params["gradient_steps"]) / int(params["train_freq"])
+    return int(gradient_steps * int(params["batch_size"]))
+
+
+def capped(algo: str, sampler: Callable[..., dict[str, Any]], steps: int) -> Callable[..., Any]:
+    """rl-zoo3's sampler for ``algo``, pruning a trial whose :func:`trial_cost` passes the cap."""
+    import optuna
+
+    def sample(trial: Any, n_actions: int, n_envs: int, additional: dict) -> dict[str, Any]:
+        params = sampler(trial, n_actions, n_envs, additional)
+        if algo == "ppo":  # the Gaussian's starting width: see LOG_STD_INIT
+            params["policy_kwargs"]["log_std_init"] = trial.suggest_float(
+                "log_std_init", *LOG_STD_INIT
+            )
+        cost = trial_cost(algo, params, steps, n_envs)
+        trial.set_user_attr("cost", cost)
+        if cost > CAPS[algo]:
+            raise optuna.TrialPruned(f"cost {cost} > cap {CAPS[algo]} before training")
+        return params
+
+    return sample
+
+
+def shipped_reward(algo: str) -> str:
+    from mount_env.benchmark.rl_baselines import zoo_hyperparameters
+
+    return str(zoo_hyperparameters(algo).get("env_kwargs", {}).get("reward", "value"))
+
+
+def check_shipped_signal(algo: str, env_kwargs: Mapping[str, Any]) -> None:
+    """Refuse to tune on a training signal that collapses (SignalError, exit 2)."""
+    from mount_env.benchmark.rl_baselines import zoo_hyperparameters
+    from mount_env.training_signal import check_zoo_signal
+
+    report = check_zoo_signal(ENV_ID, zoo_hyperparameters(algo), env_kwargs, seed=0)
+    print(f"training signal: {report.summary()}", flush=True)
+
+
+def _load(storage: Path, study: str) -> Any:
+    import optuna
+
+    if not Path(storage).is_file():
+        raise SystemExit(f"error: --storage {storage}: no such study journal")
+    backend = optuna.storages.journal.JournalFileBackend(str(storage))
+    return optuna.load_study(study_name=study, storage=optuna.storages.JournalStorage(backend))
+
+
+def zoo_entry(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """A trial's sampled parameters as the zoo file's keys (rl-zoo3's own converter), with
+    ``policy_kwargs`` written as the string rl-zoo3 evaluates."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+    params = dict(params)
+    log_std = params.pop("log_std_init", None)
+    entry = HYPERPARAMS_CONVERTER[algo](params)
+    kwargs = entry.pop("policy_kwargs", {})
+    if log_std is not None:
+        kwargs["log_std_init"] = log_std
+    parts = []
+    for key, value in kwargs.items():
+        if isinstance(value, type):
+            parts.append(f"{key}=nn.{value.__name__}")
+        elif isinstance(value, dict):
+            inner = ", ".join(f"{k}={v!r}" for k, v in value.items())
+            parts.append(f"{key}=dict({inner})")
+        else:
+            parts.append(f"{key}={value!r}")
+    entry["policy_kwargs"] = f"dict({', '.join(parts)})"
+    return entry
+
+
+def enqueue_shipped(args: argparse.Namespace) -> None:
+    """Create the study and enqueue :data:`SHIPPED_START` as its first trial (once)."""
+    import optuna
+
+    if args.algo not in SHIPPED_START:
+        return
+    Path(args.storage).parent.mkdir(parents=True, exist_ok=True)
+    backend = optuna.storages.journal.JournalFileBackend(str(args.storage))
+    study = optuna.create_study(
+        storage=optuna.storages.JournalStorage(backend),
+        study_name=args.study,
+        load_if_exists=True,
+        direction="maximize",
+    )
+    if not study.trials:
+        study.enqueue_trial(dict(SHIPPED_START[args.algo]), user_attrs={"shipped": True})
+
+
+def report(storage: Path, study: str, algo: str, record: Path | None = None) -> int:
+    """Print the study (its trials by state, the command, the best five) and, with ``record``,
+    write ``record/<study>.md`` and a copy of the journal there."""
+    loaded = _load(storage, study)
+    states: dict[str, int] = {}
+    for trial in loaded.trials:
+        states[trial.state.name] = states.get(trial.state.name, 0) + 1
+    done = sorted((t for t in loaded.trials if t.value is not None), key=lambda t: -t.value)
+    lines = [
+        f"# rl-zoo3 tuning: {algo.upper()} on the `{study.split('-', 1)[1]}` family",
+        "",
+        f"- study `{study}`: {len(loaded.trials)} trials, "
+        + ", ".join(f"{n} {k.lower()}" for k, n in sorted(states.items())),
+        "- rl-zoo3 command (run by `experiments/tune_rl.py`): "
+        f"`{loaded.user_attrs.get('command')}`",
+        f"- a trial whose gradient work passed {CAPS[algo]} was pruned before training "
+        "(`experiments/tune_rl.py`'s cost cap); each trained trial was scored by rl-zoo3's "
+        "evaluation callback: the mean reward of the deterministic policy on the evaluation "
+        "episodes, one fresh engine each, at its last evaluation",
+        "",
+        "| trial | value (mean eval reward) | wall time | parameters |",
+        "|---:|---:|---:|---|",
+    ]
+    for trial in done:
+        wall = (trial.datetime_complete - trial.datetime_start).total_seconds()
+        lines.append(f"| {trial.number} | {trial.value:.4f} | {wall:.0f} s | `{trial.params}` |")
+    if done:
+        best = zoo_entry(algo, done[0].params)
+        lines += ["", f"Best trial {done[0].number}, as zoo-file keys:", "", "```yaml"]
+        lines += [f"{key}: {value!r}" for key, value in best.items()] + ["```"]
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if record is not None:
+        import shutil
+
+        from mount_env.benchmark import provenance
+
+        record.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(storage, record / f"{study}.log")
+        prov = provenance.collect()
+        (record / f"{study}.md").write_text(text + "\n" + provenance.markdown(prov), "utf-8")
+    return 0
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
+    parser.add_argument("--family", choices=list(FAMILIES), default="cars")
+    parser.add_argument("--trials", type=int, default=16, help="trials in the study (all runs)")
+    parser.add_argument("--steps", type=int, default=None, help="environment steps per trial")
+    parser.add_argument("--evaluations", type=int, default=2, help="evaluations per trial")
+    parser.add_argument("--episodes", type=int, default=48, help="engines per evaluation")
+    parser.add_argument("--startup", type=int, default=6, help="random trials before TPE")
+    parser.add_argument("--seed", type=int, default=0, help="the sampler's seed")
+    parser.add_argument("--storage", type=Path, default=None)
+    parser.add_argument("--logs", type=Path, default=Path("out/tune/logs"))
+    parser.add_argument("--report", action="store_true", help="print the study, run nothing")
+    parser.add_argument(
+        "--record", type=Path, default=None, help="with --report: write the record to this folder"
+    )
+    args = parser.parse_args(argv)
+    if args.steps is None:
+        args.steps = {"ppo": 50_000, "sac": 15_000}[args.algo]
+    for name in ("trials", "steps", "evaluations", "episodes", "startup"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    args.study = f"{args.algo}-{args.family}"
+    if args.storage is None:
+        args.storage = Path("out/tune") / f"{args.study}.log"
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.report:
+        return report(args.storage, args.study, args.algo, args.record)
+    env_kwargs = family_env_kwargs(args.family, shipped_reward(args.algo))
+    check_shipped_signal(args.algo, env_kwargs)
+    import torch
+    from rl_zoo3 import hyperparams_opt
+    from rl_zoo3.train import train
+
+    torch.set_num_threads(1)
+    hyperparams_opt.HYPERPARAMS_SAMPLER[args.algo] = capped(
+        args.algo, hyperparams_opt.HYPERPARAMS_SAMPLER[args.algo], args.steps
+    )
+    argv_zoo = zoo_argv(args, env_kwargs)
+    enqueue_shipped(args)
+    print("python -m rl_zoo3.train " + shlex.join(argv_zoo), flush=True)
+    print(f"with trials pruned before training above cost {CAPS[args.algo]}", flush=True)
+    sys.argv = ["rl_zoo3.train", *argv_zoo]
+    train()
+    return report(args.storage, args.study, args.algo)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
