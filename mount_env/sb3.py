@@ -116,14 +116,20 @@ _SPEC_FIELDS = (
 built from the registered id, so a sub-environment made otherwise would not be reproduced."""
 
 
-_MAKE_WRAPPERS = frozenset(
-    {
-        gym.wrappers.TimeLimit,
-        gym.wrappers.OrderEnforcing,
-        gym.wrappers.PassiveEnvChecker,
-    }
-)
-"""The wrappers ``gym.make`` adds by the spec, which the vector twin's ``make_vec`` reproduces."""
+_TIME_LIMIT = gym.wrappers.common.TimeLimit
+"""Gymnasium's own TimeLimit (from its defining module, which rl-zoo3's patch leaves alone)."""
+
+
+def _make_wrappers() -> frozenset[type]:
+    """The wrappers ``gym.make`` adds by the spec, which the vector twin's ``make_vec``
+    reproduces. Read at each check, not at import: ``rl_zoo3.gym_patches`` (imported by rl-zoo3's
+    train and enjoy) replaces ``gymnasium.wrappers.TimeLimit`` and the registry's with its
+    ``PatchedTimeLimit``, so which class ``gym.make`` wraps with depends on what was imported
+    when; both are accepted, in either order."""
+    from gymnasium.envs import registration
+
+    limits = {_TIME_LIMIT, gym.wrappers.TimeLimit, getattr(registration, "TimeLimit", _TIME_LIMIT)}
+    return frozenset({*limits, gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker})
 
 
 def _wrapper_chain(env: gym.Env) -> list[type]:
@@ -189,7 +195,7 @@ def batched(venv: VecEnv) -> VecEnv:
         if (
             wrappers != [_MONITOR_ENTRY_POINT]
             or chain[0] is not Monitor
-            or not set(chain[1:]) <= _MAKE_WRAPPERS
+            or not set(chain[1:]) <= _make_wrappers()
             or f"{inner.__module__}:{inner.__name__}" != registered.entry_point
         ):
             names = [f"{w.__module__}:{w.__name__}" for w in chain]

@@ -202,3 +202,46 @@ def test_monitor_reset_keywords_are_refused():
         "mount_env/EngineMount-v0", 2, 0, monitor_kwargs={"reset_keywords": ("options",)}
     )
     _refused(venv, "reset_keywords", "'options'")
+
+
+_ORDER_SCRIPT = """
+import sys
+first, second = sys.argv[1:]
+import importlib
+importlib.import_module(first)
+importlib.import_module(second)
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.env_util import make_vec_env
+from mount_env.sb3 import batched
+import rl_zoo3.gym_patches
+venv = batched(make_vec_env("mount_env/EngineMountRefine-v1", n_envs=2, seed=0))
+venv.reset()
+ended = False
+for _ in range(20):  # the registered 20-step limit: the episodes end by time
+    _, _, dones, _ = venv.step(np.zeros((2, venv.action_space.shape[0]), np.float32))
+    ended = ended or bool(dones.all())
+env, names = gym.make("mount_env/EngineMountRefine-v1"), []
+while isinstance(env, gym.Wrapper):
+    names.append(type(env).__name__)
+    env = env.env
+print("PatchedTimeLimit" in names, ended)
+"""
+
+
+@pytest.mark.parametrize(
+    "order", [("mount_env.sb3", "rl_zoo3.gym_patches"), ("rl_zoo3.gym_patches", "mount_env.sb3")]
+)
+def test_the_adapter_accepts_rl_zoos_patched_time_limit_in_either_import_order(order):
+    """rl_zoo3.gym_patches swaps gymnasium's TimeLimit for its PatchedTimeLimit when imported;
+    the adapter's wrapper check once froze the class at its own import, so importing it first
+    refused every rl-zoo3 environment with a time limit. Fresh interpreters: the order is a
+    process's history."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _ORDER_SCRIPT, *order], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True", "True"]
