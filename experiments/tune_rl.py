@@ -14,8 +14,10 @@ the script prints the exact rl-zoo3 command it runs. It changes three things, al
   5·10⁴ environment steps; SAC with 2048-sample batches on a 400×300 network). A trial whose
   gradient work exceeds :data:`CAPS` is pruned before it trains (optuna records it as pruned,
   with its parameters), so the search spends its budget where a shipped setting can live.
-- **PPO's search space gains** ``log_std_init`` (:data:`LOG_STD_INIT`), and the untuned shipped
-  entry is the study's first trial (:data:`SHIPPED_START`).
+- **The search spaces gain** PPO's ``log_std_init`` (:data:`LOG_STD_INIT`) and SAC's starting
+  entropy coefficient (:data:`ENT_COEF_INIT`); SAC takes one gradient step per transition (its
+  sampler's ``gradient_steps = train_freq`` assumes one sub-environment); and the untuned
+  shipped entry is each study's first trial (:data:`SHIPPED_START`).
 - **The training signal is checked first** (:func:`mount_env.training_signal.check_signal`): the
   rollout rewards of the environment as the trials build it (the shipped ``normalize`` included)
   must vary and be at most :data:`~mount_env.training_signal.MAX_CLIPPED_SHARE` clipped, or the
@@ -44,13 +46,13 @@ from mount_env.envs import EngineRanges
 
 ALGORITHMS = ("ppo", "sac")
 
-CAPS: Mapping[str, int] = {"ppo": 10_000, "sac": 1_000_000}
+CAPS: Mapping[str, int] = {"ppo": 10_000, "sac": 4_000_000}
 """The cost cap of a trial at its budget: for PPO the number of minibatch gradient steps
 (n_epochs × minibatches per rollout × rollouts), for SAC the samples its gradient steps process
 (gradient steps × batch size). The shipped untuned PPO made 3 900 minibatch steps in 10⁵ steps.
-rl-zoo3's SAC sampler sets gradient_steps = train_freq, one gradient step per vector step, so
-15 000 steps on 4 sub-environments are 3 750 gradient steps and the cap admits batches up to 256
-(a first trial with 512-sample batches on the 400×300 network took over 5 minutes here)."""
+For SAC, with :func:`capped`'s one gradient step per transition, 15 000 steps are 15 000 gradient
+steps, and the cap admits batches up to 256 (a first trial with 512-sample batches on the
+400×300 network took over 5 minutes here)."""
 
 
 LOG_STD_INIT = (-3.0, 0.0)
@@ -59,6 +61,14 @@ SB3's 0 (σ = 1 in the [−1, 1] action box, most actions on its faces), and a f
 space rewarded trials for barely moving: the best one (learning rate 1.9·10⁻⁵, two rollouts of
 32 768 steps) scored what the untrained network's box centre scores. The shipped starting point
 has −1 (σ ≈ 0.37)."""
+
+ENT_COEF_INIT = (1e-4, 1.0)
+"""SAC's starting entropy coefficient (``ent_coef="auto_<x>"``), added to rl-zoo3's SAC search
+space, which leaves SB3's ``"auto"`` (starting at 1). Adam moves log α by about the learning
+rate per gradient step, so α falls slowly from where it starts; from 1 the entropy bonus of a
+31–42-dimensional action swamps rewards whose spread over random designs is 0.08
+(``reward="normalized"``), and first studies in rl-zoo3's space (at its 1/4 gradient step per
+transition) scored every trial at the box centre's value (0.26–0.29)."""
 
 SHIPPED_START: Mapping[str, Mapping[str, Any]] = {
     "ppo": {
@@ -75,11 +85,19 @@ SHIPPED_START: Mapping[str, Mapping[str, Any]] = {
         "activation_fn": "tanh",
         "log_std_init": -1.0,
     },
+    "sac": {
+        "one_minus_gamma": 0.01,
+        "batch_size_pow": 8,
+        "learning_rate": 3e-4,
+        "train_freq": 1,
+        "tau": 0.005,
+        "net_arch": "small",
+        "ent_coef_init": 1.0,
+    },
 }
-"""The untuned shipped entry in the sampler's parameters, enqueued as the study's first trial so
-that the search is measured against it (gamma and gae_lambda play no role in one-step episodes;
-ent_coef 0 is the sampler's floor, 1e-8). SAC's shipped entry (a gradient step per transition,
-4 per vector step) is past the cost cap, so it is not enqueued."""
+"""The untuned shipped entries in the samplers' parameters, enqueued as each study's first trial
+so that the search is measured against them (gamma and gae_lambda play no role in one-step
+episodes; ent_coef 0 is PPO's sampler floor, 1e-8)."""
 
 
 def family_env_kwargs(family: str, reward: str) -> dict[str, Any]:
@@ -141,6 +159,15 @@ def capped(algo: str, sampler: Callable[..., dict[str, Any]], steps: int) -> Cal
             params["policy_kwargs"]["log_std_init"] = trial.suggest_float(
                 "log_std_init", *LOG_STD_INIT
             )
+        else:
+            # rl-zoo3 sets gradient_steps = train_freq, "update to data ratio of 1, for
+            # n_envs=1" (its comment): on n_envs sub-environments that is 1/n_envs gradient step
+            # per transition; restore the ratio of 1 it means, as the shipped entry has it
+            params["gradient_steps"] = int(params["train_freq"]) * n_envs
+            # the entropy coefficient's starting value: see ENT_COEF_INIT
+            params["ent_coef"] = (
+                f"auto_{trial.suggest_float('ent_coef_init', *ENT_COEF_INIT, log=True):.3g}"
+            )
         cost = trial_cost(algo, params, steps, n_envs)
         trial.set_user_attr("cost", cost)
         if cost > CAPS[algo]:
@@ -174,17 +201,22 @@ def _load(storage: Path, study: str) -> Any:
     return optuna.load_study(study_name=study, storage=optuna.storages.JournalStorage(backend))
 
 
-def zoo_entry(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
+def zoo_entry(algo: str, params: Mapping[str, Any], n_envs: int = 4) -> dict[str, Any]:
     """A trial's sampled parameters as the zoo file's keys (rl-zoo3's own converter), with
     ``policy_kwargs`` written as the string rl-zoo3 evaluates."""
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 
     params = dict(params)
     log_std = params.pop("log_std_init", None)
+    ent_init = params.pop("ent_coef_init", None)
     entry = HYPERPARAMS_CONVERTER[algo](params)
     kwargs = entry.pop("policy_kwargs", {})
     if log_std is not None:
         kwargs["log_std_init"] = log_std
+    if ent_init is not None:
+        entry["ent_coef"] = f"auto_{ent_init:.3g}"
+    if algo == "sac":  # as capped() trains it: one gradient step per transition
+        entry["gradient_steps"] = int(entry["train_freq"]) * int(n_envs)
     parts = []
     for key, value in kwargs.items():
         if isinstance(value, type):

@@ -282,6 +282,12 @@ SHRINK: dict[str, list[str]] = {
     "amortized.py": [*TINY_AMORTIZED, "--no-progress"],
     "refinement.py": [*TINY_REFINEMENT, "--no-progress"],
     "rl_baselines.py": [*TINY_RL_BASELINES, "--no-progress"],
+    # the rl-zoo3 tuning: one trial (the enqueued shipped entry) of 256 steps, scored on two
+    # engines, into the copy's out/tune/; the same signal check, command, cap and report
+    "tune_rl.py": [
+        *("--trials", "1", "--steps", "256", "--evaluations", "1", "--episodes", "2"),
+        *("--startup", "1"),
+    ],
     # the calibration: one problem, 20 random designs and one CMA-ES run of each kind of 20
     # evaluations instead of 5 problems, 5000 and 2 x 3000; the same statistics and tables
     "calibrate_problems.py": [

@@ -77,10 +77,11 @@ def test_the_files_are_package_data_so_that_pip_install_ships_them():
         assert zoo.path(algo) == ROOT / "mount_env" / "hyperparams" / f"{algo}.yml"
 
 
-BATCHED = {"ppo": set(ENV_IDS), "sac": set()}
-"""The entries that ship ``vec_env_wrapper: mount_env.sb3.batched``: every PPO one; no SAC one,
-since SAC's gradient step per transition, not the environment, sets its speed
-(benchmarks/bench_zoo.py: ×1.0)."""
+BATCHED = {"ppo": set(ENV_IDS), "sac": {"mount_env/EngineMountRandomized-v0"}}
+"""The entries that ship ``vec_env_wrapper: mount_env.sb3.batched``: every PPO one; SAC only on
+the family, whose every step is a reset that draws a new engine (on the fixed problems SAC's
+gradient step per transition, not the environment, sets its speed: benchmarks/bench_zoo.py,
+×1.0); the RL table trains it on the adapter (rl_baselines.train_sb3) and tunes it so."""
 
 
 @pytest.mark.parametrize("algo", list(BATCHED))

@@ -96,10 +96,22 @@ def test_a_trial_past_the_cap_is_pruned_before_it_trains_and_records_its_cost():
 
 
 def test_sac_cost_is_its_gradient_steps_times_the_batch():
-    params = {"train_freq": 6, "gradient_steps": 6, "batch_size": 256}
-    assert tune.trial_cost("sac", params, 15_000, 4) == 3750 * 256
+    """One gradient step per transition, as capped() trains SAC: 15 000 at 15 000 steps."""
+    params = {"train_freq": 6, "gradient_steps": 24, "batch_size": 256}
+    assert tune.trial_cost("sac", params, 15_000, 4) == 15_000 * 256
     assert tune.trial_cost("sac", params, 15_000, 4) <= tune.CAPS["sac"]
     assert tune.trial_cost("sac", {**params, "batch_size": 512}, 15_000, 4) > tune.CAPS["sac"]
+
+
+def test_capped_sac_takes_one_gradient_step_per_transition_whatever_train_freq():
+    def sampler(trial, n_actions, n_envs, additional):
+        freq = trial.suggest_int("train_freq", 1, 10)
+        return {"train_freq": freq, "gradient_steps": freq, "batch_size": 64}
+
+    trial = optuna.trial.FixedTrial({"train_freq": 7, "ent_coef_init": 0.01})
+    params = tune.capped("sac", sampler, 15_000)(trial, 1, 4, {})
+    assert params["gradient_steps"] == 28 and params["ent_coef"] == "auto_0.01"
+    assert trial.user_attrs["cost"] == 15_000 * 64
 
 
 def test_bad_flags_are_refused_naming_them(capsys):
@@ -125,3 +137,21 @@ def test_the_enqueued_start_is_the_untuned_shipped_ppo_entry():
         "net_arch": {"pi": [64, 64], "vf": [64, 64]},
         "activation_fn": nn.Tanh,
     }
+
+
+def test_the_sac_start_converts_to_settings_sb3_accepts():
+    """SAC's enqueued start in zoo-file keys: the shipped batch, rate, τ and gradient step per
+    transition (4 per vector step), the entropy coefficient as SB3's "auto_<start>"; SB3 builds
+    a model from them."""
+    from stable_baselines3 import SAC
+
+    entry = tune.zoo_entry("sac", tune.SHIPPED_START["sac"])
+    assert entry["ent_coef"] == "auto_1" and (entry["train_freq"], entry["gradient_steps"]) == (
+        1,
+        4,
+    )
+    assert entry["batch_size"] == 256 and entry["learning_rate"] == 3e-4 and entry["tau"] == 0.005
+    kwargs = rb.sb3_kwargs(rb._literal_dict_call(entry.pop("policy_kwargs")))
+    model = SAC("MlpPolicy", "Pendulum-v1", policy_kwargs=kwargs, device="cpu", **entry)
+    assert model.policy.actor.latent_pi[0].out_features == 64
+    assert float(model.log_ent_coef.exp()) == pytest.approx(1.0)

@@ -4,19 +4,27 @@
 #   python -m rl_zoo3.train --algo ppo --env mount_env/EngineMount-v0 --gym-packages mount_env \
 #       --conf-file mount_env.hyperparams.ppo
 #
-# (or --conf-file <path of this file>). A small starting point (checked, not tuned) that trains in
-# minutes on one core; the keys besides n_envs, n_timesteps, normalize and env_kwargs (rl-zoo3's
-# own) are arguments of stable_baselines3.PPO.
+# (or --conf-file <path of this file>). The keys besides n_envs, n_timesteps, normalize and
+# env_kwargs (rl-zoo3's own) are arguments of stable_baselines3.PPO. The EngineMountRandomized-v0
+# entry is tuned (below, and results/rl-tuning/); the others are a small starting point, checked
+# (tests/test_training_signal.py: their first rollout's rewards vary and none is clipped), not
+# tuned.
 #
 # Shared choices:
 # - n_envs 16 with n_steps 64: rollouts of 1024 transitions, split by batch_size 256 into 4
 #   minibatches (n_steps * n_envs must be a multiple of batch_size), as in the amortised-design
 #   experiment (mount_env/benchmark/amortized.py).
-# - normalize: rewards are −D in µm (about −90 for a good paper design, −700 for a typical random
-#   one) and penalties of infeasible designs are larger still; VecNormalize scales them to order
-#   one so that the value loss does not swamp the policy loss. Observations are already in
-#   [−1, 1] by construction (log-ratio contexts, normalised designs and log peaks), so they are
-#   left as they are (and a constant context, the paper engine's zeros, has no variance).
+# - normalize: VecNormalize(norm_reward=True) divides each reward by the running standard
+#   deviation of the discounted return *without subtracting a mean*, then clips it to ±10. On the
+#   default reward (−D in µm, −penalized in N: about −90 for a good paper design, −700 for a
+#   typical random one, more with penalties) mean and spread are of the same size, and the
+#   rewards it hands on stay within a few units. On reward="log" (about −8.5 ± 0.5 on the car
+#   problems) it clips every reward to exactly −10: no signal. So an entry with reward "log"
+#   must not normalise rewards; EngineMountRandomized-v0 trains on reward="normalized" (0 at the
+#   random median, 1 at the best known) without VecNormalize. mount_env.training_signal checks
+#   a rollout before experiments/rl_baselines.py trains. Observations are already in [−1, 1] by
+#   construction (log-ratio contexts, normalised designs and log peaks), so they are left as they
+#   are (and a constant context, the paper engine's zeros, has no variance).
 # - policy_kwargs: log_std_init −1 starts the Gaussian at σ ≈ 0.37 in the [−1, 1] action box,
 #   where SB3's default σ = 1 would put most actions on the box's faces; two 64-unit layers suffice
 #   for an 8- or 33-dimensional observation.
@@ -25,10 +33,9 @@
 #   mount_env.sb3, one batched evaluation of all 16 per step, giving the same observations,
 #   rewards, dones and infos for the same seeds (and the same monitor.csv record), only faster
 #   (benchmarks/bench_zoo.py). Delete the line to train on rl-zoo3's DummyVecEnv.
-# - n_timesteps 1e5. The family studies of experiments/rl_baselines.py train the
-#   EngineMountRandomized-v0 entry as it is, and it learns nothing measurable there (its designs
-#   score like the untrained network's: results/rl-baselines); the one-seed
-#   experiments/amortized.py and experiments/refinement.py train longer with their own settings.
+# - n_timesteps 1e5. experiments/rl_baselines.py trains the EngineMountRandomized-v0 entry as it
+#   is (results/rl-baselines); the one-seed experiments/amortized.py and
+#   experiments/refinement.py train longer with their own settings.
 
 # One design per episode (a contextual bandit): gamma and gae_lambda play no role, since every
 # episode ends after one step. learning_rate 1e-3 (as the README's SB3 example): with seed 0, the

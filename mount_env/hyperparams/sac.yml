@@ -4,8 +4,10 @@
 #   python -m rl_zoo3.train --algo sac --env mount_env/EngineMount-v0 --gym-packages mount_env \
 #       --conf-file mount_env.hyperparams.sac
 #
-# (or --conf-file <path of this file>). A small, untuned starting point; the keys besides n_envs,
-# n_timesteps, normalize and env_kwargs (rl-zoo3's own) are arguments of stable_baselines3.SAC.
+# (or --conf-file <path of this file>). The keys besides n_envs, n_timesteps, normalize and
+# env_kwargs (rl-zoo3's own) are arguments of stable_baselines3.SAC. The EngineMountRandomized-v0
+# entry is tuned (below, and results/rl-tuning/); the others are a small starting point, checked
+# (tests/test_training_signal.py), not tuned.
 #
 # Shared choices:
 # - n_envs 4 with train_freq 1 and gradient_steps -1: one gradient step per transition collected
@@ -14,14 +16,18 @@
 # - n_timesteps 3e4 and buffer_size 3e4: SAC reuses every transition, so it needs fewer than PPO's
 #   1e5; the buffer keeps the whole run.
 # - learning_starts 1000: a thousand random designs fill the buffer before the first update.
-# - normalize: rewards are −D in µm (about −90 good, −700 random, more with penalties);
-#   VecNormalize scales them to order one, so that the critic's targets and the entropy term
-#   (ent_coef auto) are on comparable scales. Observations are already in [−1, 1] and are left
-#   as they are.
+# - normalize: VecNormalize(norm_reward=True) scales rewards by the running standard deviation of
+#   the return without centring them and clips them to ±10: fine on the default reward (−D in µm,
+#   −penalized in N), fatal on reward="log" (every reward clipped to −10; see ppo.yml).
+#   EngineMountRandomized-v0 trains on reward="normalized" without it. Observations are already
+#   in [−1, 1] and are left as they are.
 # - net_arch [64, 64] for actor and critics: the observation has 8 or 33 entries.
-# - no vec_env_wrapper: SAC takes one gradient step per transition, which sets its speed; the
-#   batched adapter (vec_env_wrapper: mount_env.sb3.batched, as in ppo.yml) works here too but
-#   gains nothing measurable with 4 sub-environments (benchmarks/bench_zoo.py).
+# - no vec_env_wrapper but on EngineMountRandomized-v0: on a fixed problem SAC's gradient step per
+#   transition sets its speed, and the batched adapter (vec_env_wrapper: mount_env.sb3.batched,
+#   as in ppo.yml) gains nothing measurable with 4 sub-environments (benchmarks/bench_zoo.py);
+#   on the family every step is a reset that draws a new engine, which the adapter batches
+#   (benchmarks/bench_zoo.py --algo sac --env-id mount_env/EngineMountRandomized-v0), and the
+#   RL table (experiments/rl_baselines.py) trains on the adapter in any case.
 # With seed 0 on EngineMount-v0 the mean episode reward went from −740 µm (the random designs of
 # learning_starts) to −495 µm after 6e3 steps. Add --log-interval 1000 to the command: SB3's SAC
 # logs every 4 episodes, and these episodes are one step long.
@@ -56,6 +62,7 @@ mount_env/EngineMountRandomized-v0:
   n_envs: 4
   n_timesteps: !!float 3e4
   policy: MlpPolicy
+  vec_env_wrapper: mount_env.sb3.batched
   buffer_size: 30000
   learning_starts: 1000
   batch_size: 256
