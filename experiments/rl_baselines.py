@@ -4,7 +4,7 @@ against the box centre, the nominal best-known design, random search and the unt
 on in-distribution and out-of-distribution test engines with strong per-engine references.
 
     python experiments/rl_baselines.py [--family i4-car | --family cars] [--algorithms ppo,sac]
-        [--train-steps ppo=100000,sac=30000] [--physics-evaluations 30000]
+        [--train-steps ppo=100000,sac=15000] [--physics-evaluations 30000]
         [--train-seeds 0,1,2,3,4] [--n-test 12] [--reference-budget 3000]
         [--reference-seeds 0,1,2] [--out out/rl-baselines-FAMILY] [--update]
     python experiments/rl_baselines.py --verify [--out results/amortized]

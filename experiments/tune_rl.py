@@ -56,11 +56,13 @@ steps, and the cap admits batches up to 256 (a first trial with 512-sample batch
 
 
 LOG_STD_INIT = (-3.0, 0.0)
-"""PPO's ``log_std_init``, added to rl-zoo3's PPO search space. rl-zoo3's sampler leaves it at
-SB3's 0 (σ = 1 in the [−1, 1] action box, most actions on its faces), and a first study in that
-space rewarded trials for barely moving: the best one (learning rate 1.9·10⁻⁵, two rollouts of
-32 768 steps) scored what the untrained network's box centre scores. The shipped starting point
-has −1 (σ ≈ 0.37)."""
+"""The policy's ``log_std_init``, added to both search spaces. rl-zoo3's samplers leave it at
+SB3's default: PPO's 0 (σ = 1 in the [−1, 1] action box, most actions on its faces), and a first
+study in that space rewarded trials for barely moving (the best one, learning rate 1.9·10⁻⁵ and
+two rollouts of 32 768 steps, scored what the untrained network's box centre scores); SAC's −3
+(σ ≈ 0.05: after its random warm-up, its actions stay near the box centre, and SAC studies
+without it scored every trial within 0.03 of the centre). The shipped PPO start has −1
+(σ ≈ 0.37), the shipped SAC start SB3's −3."""
 
 ENT_COEF_INIT = (1e-4, 1.0)
 """SAC's starting entropy coefficient (``ent_coef="auto_<x>"``), added to rl-zoo3's SAC search
@@ -93,6 +95,7 @@ SHIPPED_START: Mapping[str, Mapping[str, Any]] = {
         "tau": 0.005,
         "net_arch": "small",
         "ent_coef_init": 1.0,
+        "log_std_init": -3.0,
     },
 }
 """The untuned shipped entries in the samplers' parameters, enqueued as each study's first trial
@@ -155,11 +158,11 @@ def capped(algo: str, sampler: Callable[..., dict[str, Any]], steps: int) -> Cal
 
     def sample(trial: Any, n_actions: int, n_envs: int, additional: dict) -> dict[str, Any]:
         params = sampler(trial, n_actions, n_envs, additional)
-        if algo == "ppo":  # the Gaussian's starting width: see LOG_STD_INIT
-            params["policy_kwargs"]["log_std_init"] = trial.suggest_float(
-                "log_std_init", *LOG_STD_INIT
-            )
-        else:
+        # the Gaussian's starting width: see LOG_STD_INIT
+        params.setdefault("policy_kwargs", {})["log_std_init"] = trial.suggest_float(
+            "log_std_init", *LOG_STD_INIT
+        )
+        if algo == "sac":
             # rl-zoo3 sets gradient_steps = train_freq, "update to data ratio of 1, for
             # n_envs=1" (its comment): on n_envs sub-environments that is 1/n_envs gradient step
             # per transition; restore the ratio of 1 it means, as the shipped entry has it
@@ -248,32 +251,84 @@ def enqueue_shipped(args: argparse.Namespace) -> None:
         study.enqueue_trial(dict(SHIPPED_START[args.algo]), user_attrs={"shipped": True})
 
 
-def report(storage: Path, study: str, algo: str, record: Path | None = None) -> int:
-    """Print the study (its trials by state, the command, the best five) and, with ``record``,
-    write ``record/<study>.md`` and a copy of the journal there."""
+def _last(trial: Any) -> float:
+    """A trial's value, or a pruned one's last intermediate value."""
+    if trial.value is not None:
+        return float(trial.value)
+    return float(trial.intermediate_values[max(trial.intermediate_values)])
+
+
+def _zoo_command(command: str | None) -> str:
+    """The rl-zoo3 command line a recorded ``tune_rl.py`` command ran (its flags re-parsed)."""
+    if not command or "tune_rl.py" not in command:
+        return "?"
+    words = shlex.split(command)
+    start = next(i for i, w in enumerate(words) if w.endswith("tune_rl.py")) + 1
+    args = parse_args(words[start:])
+    kwargs = family_env_kwargs(args.family, shipped_reward(args.algo))
+    return "python -m rl_zoo3.train " + shlex.join(zoo_argv(args, kwargs))
+
+
+def report(
+    storage: Path, study: str, algo: str, record: Path | None = None, close: bool = False
+) -> int:
+    """Print the study (its trials by state, the command, every trained trial) and, with
+    ``record``, write ``record/<study>.md`` and a copy of the journal there. ``close`` marks the
+    trials a stopped run left running as failed (user attribute ``interrupted``): only when no
+    tuning process is running."""
     loaded = _load(storage, study)
+    if close:
+        from optuna.trial import TrialState
+
+        for trial in loaded.get_trials(states=(TrialState.RUNNING,)):
+            loaded._storage.set_trial_user_attr(trial._trial_id, "interrupted", True)
+            loaded._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+        loaded = _load(storage, study)
+    capped_out = sum(
+        t.state.name == "PRUNED" and t.user_attrs.get("cost", 0) > CAPS[algo] for t in loaded.trials
+    )
     states: dict[str, int] = {}
     for trial in loaded.trials:
         states[trial.state.name] = states.get(trial.state.name, 0) + 1
-    done = sorted((t for t in loaded.trials if t.value is not None), key=lambda t: -t.value)
+    trained = [
+        t
+        for t in loaded.trials
+        if t.state.name == "COMPLETE" or (t.state.name == "PRUNED" and t.intermediate_values)
+    ]
+    trained.sort(key=lambda t: (t.state.name != "COMPLETE", -_last(t)))
+    done = [t for t in trained if t.state.name == "COMPLETE"]
     lines = [
         f"# rl-zoo3 tuning: {algo.upper()} on the `{study.split('-', 1)[1]}` family",
         "",
         f"- study `{study}`: {len(loaded.trials)} trials, "
-        + ", ".join(f"{n} {k.lower()}" for k, n in sorted(states.items())),
-        "- rl-zoo3 command (run by `experiments/tune_rl.py`): "
-        f"`{loaded.user_attrs.get('command')}`",
+        + ", ".join(f"{n} {k.lower()}" for k, n in sorted(states.items()))
+        + (
+            f" ({sum(bool(t.user_attrs.get('interrupted')) for t in loaded.trials)} failed: "
+            "interrupted when the tuning's time was up)"
+            if any(t.user_attrs.get("interrupted") for t in loaded.trials)
+            else ""
+        ),
+        f"- command: `{loaded.user_attrs.get('command')}`",
+        f"- the rl-zoo3 command it ran: `{_zoo_command(loaded.user_attrs.get('command'))}`",
+        f"- pruned: {capped_out} by the cost cap before training, "
+        f"{sum(t.state.name == 'PRUNED' for t in loaded.trials) - capped_out} by the median "
+        "pruner at an evaluation",
         f"- a trial whose gradient work passed {CAPS[algo]} was pruned before training "
         "(`experiments/tune_rl.py`'s cost cap); each trained trial was scored by rl-zoo3's "
         "evaluation callback: the mean reward of the deterministic policy on the evaluation "
         "episodes, one fresh engine each, at its last evaluation",
         "",
-        "| trial | value (mean eval reward) | wall time | parameters |",
-        "|---:|---:|---:|---|",
+        "Every trial that trained (the pruned ones at their last evaluation):",
+        "",
+        "| trial | state | value (mean eval reward) | wall time | parameters |",
+        "|---:|---|---:|---:|---|",
     ]
-    for trial in done:
+    for trial in trained:
         wall = (trial.datetime_complete - trial.datetime_start).total_seconds()
-        lines.append(f"| {trial.number} | {trial.value:.4f} | {wall:.0f} s | `{trial.params}` |")
+        lines.append(
+            f"| {trial.number} | {trial.state.name.lower()} | {_last(trial):.4f} | {wall:.0f} s "
+            f"| `{trial.params}` |"
+        )
     if done:
         best = zoo_entry(algo, done[0].params)
         lines += ["", f"Best trial {done[0].number}, as zoo-file keys:", "", "```yaml"]
@@ -308,6 +363,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--record", type=Path, default=None, help="with --report: write the record to this folder"
     )
+    parser.add_argument(
+        "--close",
+        action="store_true",
+        help="with --report: mark the trials of a stopped run that are still running as failed",
+    )
     args = parser.parse_args(argv)
     if args.steps is None:
         args.steps = {"ppo": 50_000, "sac": 15_000}[args.algo]
@@ -323,7 +383,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     if args.report:
-        return report(args.storage, args.study, args.algo, args.record)
+        return report(args.storage, args.study, args.algo, args.record, args.close)
     env_kwargs = family_env_kwargs(args.family, shipped_reward(args.algo))
     check_shipped_signal(args.algo, env_kwargs)
     import torch

@@ -357,3 +357,25 @@ def test_the_committed_family_studies_verify(folder, capsys):
         pytest.skip(f"results/{folder} is not committed")
     assert rb.main(["--verify", "--out", str(ROOT / "results" / folder)]) == 0
     assert "checks agree" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("folder", COMMITTED)
+def test_the_committed_learners_trained_on_a_signal_that_varies(folder):
+    """Issue 28: every committed PPO and SAC network records the first rollout its training saw,
+    with rewards that vary and none clipped, on the reward its zoo entry names, and its table
+    has the sampled-action row beside the deterministic one."""
+    path = ROOT / "results" / folder / "results.json"
+    if not path.is_file():
+        pytest.skip(f"results/{folder} is not committed")
+    data = json.loads(path.read_text())
+    for name in ("ppo", "sac"):
+        for meta in data["policies"][name].values():
+            signal, identity = meta["signal"], meta["identity"]
+            assert signal["clipped_share"] == 0.0 and signal["std"] > 1e-3 * max(
+                1.0, abs(signal["mean"])
+            )
+            normalize = identity["hyperparameters"].get("normalize") or {}
+            assert not (identity["reward"] == "log" and normalize.get("norm_reward"))
+        for d in data["splits"].values():
+            sampled = d["rows"][rb.stochastic_row(name)]
+            assert sampled["runs"] == rb.STOCHASTIC_SAMPLES * d["rows"][name]["runs"]

@@ -31,8 +31,9 @@ committed ``results/amortized`` (``--family i4-car``) and ``results/amortized-ca
   :mod:`mount_env.training_signal` has checked one rollout of the untrained model on a twin of
   the training environment (the run refuses constant or clipped rewards); scored on their
   deterministic action, with a ``(sampled)`` row of sampled actions beside it; and a network
-  trained through the physics gradient (:mod:`.physics_policy`) at SAC's number of simulator
-  calls. Five training seeds each.
+  trained through the physics gradient (:mod:`.physics_policy`) at 30 000 simulator calls (the
+  untuned SAC entry's number; the tuned one trains 15 000 steps, and the equal-cost table compares
+  every learner at the cheapest one's calls). Five training seeds each.
 - **Statistics**: per (run, engine) the score q = reference / penalised value (1 at the reference,
   ½ for twice its peak; an infeasible design's large penalised value gives a small q). The
   interquartile mean (rliable's ``aggregate_iqm``) over runs × engines, with a 95 % stratified
@@ -173,16 +174,18 @@ TABLE_OUT = default_out("rl-baselines")
 
 
 def _default_steps() -> dict[str, int]:
-    return {"ppo": 100_000, "sac": 30_000}
+    """Each algorithm's ``n_timesteps`` in its shipped zoo entry (PPO 1e5, SAC 1.5e4)."""
+    return {a: int(zoo_hyperparameters(a)["n_timesteps"]) for a in ALGORITHMS}
 
 
 @dataclass(frozen=True)
 class RLBaselineSettings:
     """Everything the experiment depends on (validated; ValueError names the field).
 
-    The defaults follow the shipped rl-zoo3 files (PPO 1e5 steps, SAC 3e4) and take about an hour
-    of one core: 10 trainings of 3–4 minutes, 24 engines × (3 CMA-ES and 3 random-search runs of
-    3000 evaluations and two polishes) of about a minute each.
+    The training steps default to the shipped rl-zoo3 files' ``n_timesteps`` (PPO 1e5, SAC
+    1.5e4). One family study takes a few hours of one core: 10 trainings of 2–10 minutes, the
+    physics networks, 24 engines × (3 CMA-ES and 3 random-search runs of 3000 evaluations and two
+    polishes) of about a minute each.
     """
 
     family: str = PROBLEM
@@ -190,7 +193,7 @@ class RLBaselineSettings:
     algorithms: tuple[str, ...] = ALGORITHMS
     train_steps: Mapping[str, int] = field(default_factory=_default_steps)
     physics_evaluations: int = 30_000
-    """Simulator calls of the physics-gradient network (0: none); by default SAC's steps."""
+    """Simulator calls of the physics-gradient network (0: none)."""
     train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     n_test: int = 12
     """Engines per test split."""
@@ -1088,7 +1091,7 @@ def write_report(settings: RLBaselineSettings, results: Mapping[str, Any]) -> st
         f"(`mount_env/hyperparams/*.yml`, steps {dict(settings.train_steps)}); "
         + _sb3_training_text(results)
         + "; physics: a network trained through the physics gradient, "
-        f"{settings.physics_evaluations} simulator calls (SAC's), Adam with its rate decaying from "
+        f"{settings.physics_evaluations} simulator calls, Adam with its rate decaying from "
         f"{DEFAULT_LR:g} to {PHYSICS_LR_FINAL:g} on a cosine",
         "",
     ]
@@ -1414,7 +1417,8 @@ def parse_args(argv: list[str] | None = None) -> RLBaselineSettings:
     parser.add_argument(
         "--train-steps",
         default=",".join(f"{k}={v}" for k, v in default.train_steps.items()),
-        help="environment steps per algorithm, e.g. ppo=100000,sac=30000",
+        help="environment steps per algorithm (default: the zoo files' n_timesteps, "
+        "ppo=100000,sac=15000)",
     )
     parser.add_argument(
         "--physics-evaluations",

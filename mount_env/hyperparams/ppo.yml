@@ -61,7 +61,14 @@ mount_env/EngineMount-v0:
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
 
 # One design per episode for a randomly drawn engine; the observation is the engine's context, so
-# the policy must map engines to designs: same settings as EngineMount-v0.
+# the policy must map engines to designs. Tuned by rl-zoo3's optuna search on the `cars` family
+# (results/rl-tuning/ppo-cars.md: `python experiments/tune_rl.py --algo ppo --trials 40`, TPE
+# and the median pruner, 5e4 steps per trial scored on 48 fresh engines, trials past a cost cap
+# pruned before training; stopped when its time was up, after 19 trials: 8 trained to the end,
+# 5 stopped by the median pruner, 5 past the cost cap, 1 interrupted): this is its best trial
+# (mean evaluation reward 0.660 against the untuned entry's 0.613, the study's first trial).
+# gamma and gae_lambda play no role (every episode is one step); reward="normalized" without
+# VecNormalize (see normalize above). n_timesteps 1e5, twice the trials' budget, as before.
 mount_env/EngineMountRandomized-v0:
   env_kwargs:
     reward: normalized
@@ -69,13 +76,16 @@ mount_env/EngineMountRandomized-v0:
   n_timesteps: !!float 1e5
   policy: MlpPolicy
   vec_env_wrapper: mount_env.sb3.batched
-  n_steps: 64
+  n_steps: 128
   batch_size: 256
   n_epochs: 10
-  learning_rate: !!float 1e-3
-  ent_coef: 0.0
+  gamma: 0.9749367563649604
+  gae_lambda: 0.9744682407425777
+  learning_rate: 0.0016778004123644513
+  ent_coef: 7.457712725754454e-05
   clip_range: 0.2
-  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
+  max_grad_norm: 0.7452783626638304
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh, log_std_init=-2.014120774820374)"
 
 # Bounded moves over max_steps = 20 steps, each rewarded by the new design: a real sequential task.
 # gamma 0.99 (horizon ≈ 100 steps) values the whole 20-step episode; gae_lambda 0.95 trades bias

@@ -55,23 +55,33 @@ mount_env/EngineMount-v0:
   ent_coef: auto
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# One design per episode for a randomly drawn engine: same settings as EngineMount-v0.
+# One design per episode for a randomly drawn engine. Tuned by rl-zoo3's optuna search on the
+# `cars` family (results/rl-tuning/sac-cars.md: `python experiments/tune_rl.py --algo sac
+# --trials 30 --startup 4`, TPE and the median pruner, 1.5e4 steps per trial scored on 48 fresh
+# engines, one gradient step per transition, trials past a cost cap pruned before training;
+# stopped when its time was up, after 8 trials: 4 trained to the end, 3 past the cost cap, 1
+# interrupted): this is its best trial (mean evaluation reward 0.478 against 0.244 for the
+# untuned entry at the same data ratio, the study's first trial; the box centre scores about
+# 0.28). n_timesteps 1.5e4, the budget it was tuned at (each step is a reset that draws a new
+# engine, and 3e4 steps of this network took over 15 minutes here). gamma plays no role (every
+# transition is terminal); reward="normalized" without VecNormalize (see normalize above).
 mount_env/EngineMountRandomized-v0:
   env_kwargs:
     reward: normalized
   n_envs: 4
-  n_timesteps: !!float 3e4
+  n_timesteps: !!float 1.5e4
   policy: MlpPolicy
   vec_env_wrapper: mount_env.sb3.batched
   buffer_size: 30000
   learning_starts: 1000
   batch_size: 256
-  train_freq: 1
-  gradient_steps: -1
-  learning_rate: !!float 3e-4
-  tau: 0.005
-  ent_coef: auto
-  policy_kwargs: "dict(net_arch=[64, 64])"
+  train_freq: 7
+  gradient_steps: 28
+  gamma: 0.9996202311287044
+  learning_rate: 1.756668390776085e-05
+  tau: 0.040370252839492984
+  ent_coef: auto_0.00899
+  policy_kwargs: "dict(net_arch=[400, 300], log_std_init=-2.261012337447609)"
 
 # Bounded moves over max_steps = 20 steps: gamma 0.99 (horizon ≈ 100 steps) values the whole
 # episode; the rest as above.
