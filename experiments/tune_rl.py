@@ -41,6 +41,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from mount_env._help import HelpFormatter
 from mount_env.benchmark.rl_baselines import ENV_ID, FAMILIES, TRAIN_RANGES
 from mount_env.envs import EngineRanges
 
@@ -348,17 +349,31 @@ def report(
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
-    parser.add_argument("--family", choices=list(FAMILIES), default="cars")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
+    )
+    parser.add_argument("--algo", choices=ALGORITHMS, required=True, help="ppo or sac (no default)")
+    parser.add_argument("--family", choices=list(FAMILIES), default="cars", help="the family")
     parser.add_argument("--trials", type=int, default=16, help="trials in the study (all runs)")
-    parser.add_argument("--steps", type=int, default=None, help="environment steps per trial")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="environment steps per trial (None: ppo 50000, sac 15000)",
+    )
     parser.add_argument("--evaluations", type=int, default=2, help="evaluations per trial")
     parser.add_argument("--episodes", type=int, default=48, help="engines per evaluation")
     parser.add_argument("--startup", type=int, default=6, help="random trials before TPE")
     parser.add_argument("--seed", type=int, default=0, help="the sampler's seed")
-    parser.add_argument("--storage", type=Path, default=None)
-    parser.add_argument("--logs", type=Path, default=Path("out/tune/logs"))
+    parser.add_argument(
+        "--storage",
+        type=Path,
+        default=None,
+        help="the optuna journal (None: out/tune/ALGO-FAMILY.log)",
+    )
+    parser.add_argument(
+        "--logs", type=Path, default=Path("out/tune/logs"), help="rl-zoo3's log folder"
+    )
     parser.add_argument("--report", action="store_true", help="print the study, run nothing")
     parser.add_argument(
         "--record", type=Path, default=None, help="with --report: write the record to this folder"

@@ -51,7 +51,10 @@ def _entry(algo: str, env_id: str) -> dict[str, Any]:
 def _policy_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
     """``policy_kwargs`` as rl-zoo3 reads it: a string is evaluated as Python."""
     value = entry.get("policy_kwargs", {})
-    return eval(value, {"__builtins__": {}, "dict": dict}) if isinstance(value, str) else value
+    from torch import nn
+
+    namespace = {"__builtins__": {}, "dict": dict, "nn": nn}  # rl-zoo3 has torch's nn in scope
+    return eval(value, namespace) if isinstance(value, str) else value
 
 
 def _sb3_kwargs(entry: dict[str, Any]) -> dict[str, Any]:

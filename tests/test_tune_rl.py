@@ -108,7 +108,7 @@ def test_capped_sac_takes_one_gradient_step_per_transition_whatever_train_freq()
         freq = trial.suggest_int("train_freq", 1, 10)
         return {"train_freq": freq, "gradient_steps": freq, "batch_size": 64}
 
-    trial = optuna.trial.FixedTrial({"train_freq": 7, "ent_coef_init": 0.01})
+    trial = optuna.trial.FixedTrial({"train_freq": 7, "ent_coef_init": 0.01, "log_std_init": -1})
     params = tune.capped("sac", sampler, 15_000)(trial, 1, 4, {})
     assert params["gradient_steps"] == 28 and params["ent_coef"] == "auto_0.01"
     assert trial.user_attrs["cost"] == 15_000 * 64
