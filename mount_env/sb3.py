@@ -117,7 +117,8 @@ built from the registered id, so a sub-environment made otherwise would not be r
 
 
 _TIME_LIMIT = gym.wrappers.common.TimeLimit
-"""Gymnasium's own TimeLimit (from its defining module, which rl-zoo3's patch leaves alone)."""
+"""The TimeLimit class at this module's import: gymnasium's own, or rl-zoo3's PatchedTimeLimit
+when ``rl_zoo3.gym_patches`` was imported first (on gymnasium 1.x it patches this very module)."""
 
 
 def _make_wrappers() -> frozenset[type]:
